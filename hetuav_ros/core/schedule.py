@@ -1,0 +1,197 @@
+"""The one schedule type every planner returns (through the simulator) and the validator checks.
+
+A schedule records, per UAV, a contiguous timeline of segments from t = 0 to the UAV's
+end (back at base for good, or failed), and per task its start, end and coalition.
+
+Segment kinds (``Segment.kind``):
+- ``fly``: from ``start_pos`` to ``end_pos``; ``target`` is the task id flown to, or None
+  for the base. A flight cut short (CCT rollback mid-flight, task no longer needing the
+  UAV, failure) ends at the point reached; its duration is still distance / speed.
+- ``wait``: at ``start_pos`` (= ``end_pos``), task ``target``, for the coalition.
+- ``execute``: at the task, task ``target``.
+- ``base``: idle at the UAV's own base (between returns and later departures).
+- ``failed``: the UAV failed at ``start_pos``; it is the last segment and has zero length.
+
+File format: JSON, ``{"format": "hetuav.schedule", "version": 1, ...}``; the schema is
+``msg_schemas/schedule.schema.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ScheduleError
+
+SCHEDULE_FORMAT = "hetuav.schedule"
+SCHEDULE_VERSION = 1
+SEGMENT_KINDS = ("fly", "wait", "execute", "base", "failed")
+TASK_STATUSES = ("done", "failed", "open")
+
+
+@dataclass
+class Segment:
+    kind: str
+    start: float
+    end: float
+    start_pos: list[float]
+    end_pos: list[float]
+    target: int | None = None
+
+
+@dataclass
+class TaskRun:
+    """One execution of a task by a coalition. ``interrupted`` when a member failed mid-way."""
+
+    start: float
+    end: float
+    coalition: list[int]
+    interrupted: bool = False
+
+
+@dataclass
+class TaskRecord:
+    id: int
+    status: str  # done | failed | open
+    appear: float = 0.0
+    runs: list[TaskRun] = field(default_factory=list)
+
+    @property
+    def done_run(self) -> TaskRun | None:
+        """The run that completed the task, if any."""
+        for r in self.runs:
+            if not r.interrupted:
+                return r
+        return None
+
+
+@dataclass
+class UavTimeline:
+    id: int
+    type: int
+    speed: float  # the actual speed it flew at (perturbed or nominal)
+    segments: list[Segment] = field(default_factory=list)
+
+
+@dataclass
+class Event:
+    """A notable event: ``rollback`` (CCT timeout), ``failure``, ``appear``, ``interrupt``, ``abandon``."""
+
+    t: float
+    kind: str
+    uav: int | None = None
+    task: int | None = None
+
+
+@dataclass
+class Schedule:
+    instance_name: str
+    instance_digest: str
+    planner: dict[str, Any]
+    sim: dict[str, Any]
+    perturbation: dict[str, Any]
+    uavs: list[UavTimeline]
+    tasks: list[TaskRecord]
+    events: list[Event]
+    outcome: dict[str, Any]  # end_time, timeout, deadlock, decisions, rollbacks
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    # ---- serialisation ----------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        return {"format": SCHEDULE_FORMAT, "version": SCHEDULE_VERSION, **_clean(d)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "<schedule>") -> "Schedule":
+        if not isinstance(d, dict):
+            raise ScheduleError("$", type(d).__name__, "a schedule is a JSON object", source)
+        if d.get("format") != SCHEDULE_FORMAT:
+            raise ScheduleError("format", d.get("format"), f"expected {SCHEDULE_FORMAT!r}", source)
+        if d.get("version") != SCHEDULE_VERSION:
+            raise ScheduleError("version", d.get("version"), f"only version {SCHEDULE_VERSION} is known", source)
+        try:
+            uavs = [
+                UavTimeline(
+                    id=u["id"], type=u["type"], speed=u["speed"],
+                    segments=[Segment(**s) for s in u["segments"]],
+                )
+                for u in d["uavs"]
+            ]
+            tasks = [
+                TaskRecord(id=t["id"], status=t["status"], appear=t.get("appear", 0.0),
+                           runs=[TaskRun(**r) for r in t["runs"]])
+                for t in d["tasks"]
+            ]
+            events = [Event(**e) for e in d["events"]]
+            sched = cls(
+                instance_name=d["instance_name"], instance_digest=d["instance_digest"],
+                planner=d["planner"], sim=d["sim"], perturbation=d["perturbation"],
+                uavs=uavs, tasks=tasks, events=events, outcome=d["outcome"],
+                metrics=d.get("metrics", {}),
+            )
+        except KeyError as e:
+            raise ScheduleError(str(e.args[0]), None, "required field missing", source) from None
+        except TypeError as e:
+            raise ScheduleError("$", None, f"unexpected structure: {e}", source) from None
+        for u in sched.uavs:
+            for k, s in enumerate(u.segments):
+                if s.kind not in SEGMENT_KINDS:
+                    raise ScheduleError(f"uavs[{u.id}].segments[{k}].kind", s.kind, f"one of {SEGMENT_KINDS}", source)
+        for t in sched.tasks:
+            if t.status not in TASK_STATUSES:
+                raise ScheduleError(f"tasks[{t.id}].status", t.status, f"one of {TASK_STATUSES}", source)
+        return sched
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, allow_nan=False)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write atomically: a failure leaves no half-written file."""
+        write_atomic(path, self.to_json())
+
+
+def load_schedule(path: str | os.PathLike) -> Schedule:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise ScheduleError("$", str(p), f"cannot read: {e.strerror}", str(p)) from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ScheduleError(f"line {e.lineno} column {e.colno}", text[max(0, e.pos - 10): e.pos + 10], f"not JSON: {e.msg}", str(p)) from None
+    return Schedule.from_dict(d, str(p))
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe copy: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def write_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
