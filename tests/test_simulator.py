@@ -284,3 +284,18 @@ def test_schedules_of_hand_cases_validate():
     for i, planner, kw in cases:
         _, s = play(i, planner, **kw)
         assert validate_schedule(i, s) == []
+
+
+def test_residual_mission_from_a_start_state():
+    # From t=10: uav0 (A) at (0.5,0) free at once, uav1 (B) at (1,0) busy until 12. Only T0 left.
+    # uav0 reaches T0 at (0.5,0) at once; uav1 flies 2.5 from 12 -> T0 runs 14.5..15.5.
+    from hetuav_ros.core.simulator import StartState
+    i = inst([(A, (0.0, 0.0)), (B, (1.0, 0.0))], [((0.5, 0.0), (1, 1), 1.0), ((0.0, 0.6), (1, 0), 1.0)])
+    st = StartState(t=10.0, uav_pos=np.array([[0.5, 0.0], [1.0, 0.0]]), uav_ready=np.array([10.0, 12.0]),
+                    alive=np.array([True, True]), task_open=np.array([True, False]))
+    sim = Simulator(i, SimConfig(cct=False), seed=0, start=st)
+    g = get_planner("greedy")
+    while not sim.done:
+        sim.act(g.decide(sim.view()))
+    assert sim.run_end[0] == pytest.approx(15.5)
+    assert sim.end_time == pytest.approx(15.5 + 2.5)

@@ -80,7 +80,8 @@ class UavTimeline:
 
 @dataclass
 class Event:
-    """A notable event: ``rollback`` (CCT timeout), ``failure``, ``appear``, ``interrupt``, ``abandon``."""
+    """A notable event: ``rollback`` (CCT timeout), ``failure``, ``appear``, ``interrupt``, ``abandon``
+    (pre-locked UAV no longer needed), ``task_failed`` (no surviving coalition can cover it)."""
 
     t: float
     kind: str

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,8 +51,24 @@ from .view import (AT_BASE, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, 
                    TASK_FAILED, WAITING, UavView, legal_actions)
 
 # Event kinds, in the order events of one instant are processed.
-_APPEAR, _TASK_DONE, _ARRIVE, _EXPIRE, _FAIL = 0, 1, 2, 3, 4
+_APPEAR, _TASK_DONE, _ARRIVE, _READY, _EXPIRE, _FAIL = 0, 1, 2, 3, 4, 5
 _INF = math.inf
+
+
+@dataclass(frozen=True)
+class StartState:
+    """A mid-mission state to simulate from (re-planning on a residual problem, plan evaluation).
+
+    UAV u is at ``uav_pos[u]`` and becomes free at ``uav_ready[u]`` (>= ``t``); UAVs not
+    ``alive`` are out; only tasks in ``task_open`` remain to be done (the others count as done).
+    A schedule simulated from a StartState covers only the residual mission.
+    """
+
+    t: float
+    uav_pos: np.ndarray
+    uav_ready: np.ndarray
+    alive: np.ndarray
+    task_open: np.ndarray
 
 
 def _stream(seed: int, name: int) -> np.random.Generator:
@@ -62,9 +79,11 @@ def _stream(seed: int, name: int) -> np.random.Generator:
 class Simulator:
     def __init__(self, instance: Instance, config: SimConfig | None = None,
                  perturbation: Perturbation | None = None, seed: int = 0,
-                 failures: dict[int, float] | None = None):
-        """``failures``: explicit failure times {uav: t} (kills, tests), on top of the drawn ones."""
+                 failures: dict[int, float] | None = None, start: StartState | None = None):
+        """``failures``: explicit failure times {uav: t} (kills, tests), on top of the drawn ones.
+        ``start``: simulate the residual mission from a mid-mission state instead of t = 0."""
         self.inst = instance
+        self._start_state = start
         self._explicit_failures = dict(failures or {})
         for u, tf in self._explicit_failures.items():
             if not isinstance(u, (int, np.integer)) or not 0 <= u < instance.n:
@@ -93,7 +112,8 @@ class Simulator:
         self.t0 = np.zeros(n)                    # current segment start time
         self.t1 = np.zeros(n)                    # arrival time of a flight / end of an execution
         self.deadline = np.full(n, _INF)         # CCT countdown expiry
-        self.epoch = np.zeros(n, dtype=np.int64)  # invalidates stale events
+        self.epoch = np.zeros(n, dtype=np.int64)  # invalidates stale countdown (EXPIRE) events
+        self.fly_epoch = np.zeros(n, dtype=np.int64)  # invalidates stale ARRIVE events
         self.prelock = np.full(n, NO_TARGET, dtype=np.int64)
         # Task state
         self.task_status = np.full(p, OPEN, dtype=np.int64)
@@ -129,7 +149,21 @@ class Simulator:
         for u in range(n):
             if math.isfinite(self.failure_time[u]):
                 self._push(self.failure_time[u], _FAIL, u, 0)
-        self._free(list(range(n)))
+        st = self._start_state
+        if st is None:
+            self._free(list(range(n)))
+        else:
+            self.t = float(st.t)
+            self.task_status[~np.asarray(st.task_open, dtype=bool)] = DONE
+            for u in range(n):
+                self.from_pos[u] = self.to_pos[u] = np.asarray(st.uav_pos[u], dtype=np.float64)
+                self.t0[u] = self.t1[u] = self.t
+                if not st.alive[u]:
+                    self.state[u] = FAILED
+                elif st.uav_ready[u] > self.t:
+                    self.state[u] = EXECUTING  # busy (finishing a task) until it is ready
+                    self._push(float(st.uav_ready[u]), _READY, u, 0)
+            self._free([u for u in range(n) if st.alive[u] and st.uav_ready[u] <= self.t])
         self._advance()
 
     def _draw_perturbations(self) -> None:
@@ -322,7 +356,9 @@ class Simulator:
         return None
 
     def _is_live(self, kind: int, who: int, ep: int) -> bool:
-        if kind in (_ARRIVE, _EXPIRE):
+        if kind == _ARRIVE:
+            return ep == self.fly_epoch[who] and self.state[who] == FLYING
+        if kind == _EXPIRE:
             return ep == self.epoch[who] and self.state[who] != FAILED
         if kind == _TASK_DONE:
             return ep == self.task_epoch[who] and self.task_status[who] == RUNNING
@@ -354,6 +390,8 @@ class Simulator:
                 self._begin(who, AT_BASE, "base", self.inst.uav_base[who], NO_TARGET)
             else:
                 self._arrive_task(who, j, freed)
+        elif kind == _READY:
+            freed.append(who)
         elif kind == _EXPIRE:
             self._rollback(who, freed)
         elif kind == _FAIL:
@@ -532,6 +570,7 @@ class Simulator:
 
     def _begin(self, u: int, state: int, kind: str, pos: np.ndarray, target: int) -> None:
         """Open a segment (``idle`` = a zero-length placeholder until the UAV decides)."""
+        self.fly_epoch[u] += 1  # a new segment voids the arrival event of any earlier flight
         self.state[u] = state
         self.from_pos[u] = pos
         self.to_pos[u] = pos
@@ -544,7 +583,7 @@ class Simulator:
         self._begin(u, FLYING, "fly", a, target)
         self.to_pos[u] = b
         self.t1[u] = self.t + float(np.linalg.norm(b - a)) / self.speed[u]
-        self._push(self.t1[u], _ARRIVE, u, int(self.epoch[u]))
+        self._push(self.t1[u], _ARRIVE, u, int(self.fly_epoch[u]))
 
     def _close(self, u: int, end_pos: np.ndarray) -> None:
         """Close u's open segment at the current time (zero-length segments are dropped)."""

@@ -12,7 +12,7 @@ from ..core.config import Perturbation, SimConfig
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.schedule import Schedule
-from ..core.simulator import Simulator
+from ..core.simulator import Simulator, StartState
 from ..core.view import DONE, OPEN, UavView
 
 
@@ -50,12 +50,19 @@ class Plan:
 
 
 class OfflinePlanner:
-    """Plans the whole mission up front. Subclasses set ``name`` and ``plan``."""
+    """Plans the whole mission up front. Subclasses set ``name`` and ``plan``.
+
+    ``plan(instance, seed, start=None)``: with a ``StartState`` (re-planning on the residual
+    problem after a perturbation), plan only the tasks in ``start.task_open`` for the UAVs
+    ``start.alive``, each starting at ``start.uav_pos[u]`` when it is free at
+    ``start.uav_ready[u]``; sequences keep the original UAV and task ids (dead UAVs get []).
+    ``evaluate_plan`` simulates a plan (from a start state too) with the one simulator.
+    """
 
     name = "offline"
     kind = "offline"
 
-    def plan(self, instance: Instance, seed: int) -> Plan:
+    def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
         raise NotImplementedError
 
     def settings(self) -> dict[str, Any]:
@@ -73,19 +80,60 @@ class PlanFollower(OnlinePlanner):
         self.next_index: list[int] = [0] * len(plan.sequences)
 
     def decide(self, view: UavView) -> int:
-        u, seq = view.uav, self.plan.sequences[view.uav]
+        return self.next_action(view.uav, view.task_status)
+
+    def next_action(self, u: int, task_status: np.ndarray) -> int:
+        seq = self.plan.sequences[u]
         while self.next_index[u] < len(seq):
             j = seq[self.next_index[u]]
             self.next_index[u] += 1
-            if view.task_status[j] == OPEN:
+            if task_status[j] == OPEN:
                 return j + 1
         return 0
 
 
+@dataclass(frozen=True)
+class PlanOutcome:
+    makespan: float
+    """End time of the mission (t_limit on deadlock or timeout)."""
+    tasks_done: int
+    deadlock: bool
+    timeout: bool
+
+    @property
+    def cost(self) -> float:
+        """Fitness for search: makespan, plus t_limit per task not done (lower is better)."""
+        return self.makespan
+
+
+def evaluate_plan(instance: Instance, plan: Plan, start: StartState | None = None,
+                  seed: int = 0) -> PlanOutcome:
+    """Simulate ``plan`` (plan mode, no CCT, nominal parameters) with the one simulator and
+    return its outcome, without building a schedule: the fitness of GA, PSO and friends."""
+    sim = Simulator(instance, SimConfig(cct=False, plan_mode=True), seed=seed, start=start)
+    follower = PlanFollower(plan)
+    while not sim.done:
+        sim.act(follower.next_action(sim.deciding, sim.task_status))
+    done = int(np.sum(sim.task_status == DONE)) - (0 if start is None else int(np.sum(~np.asarray(start.task_open))))
+    failed = sim.deadlock or sim.timeout
+    makespan = sim.t_limit if failed else float(sim.end_time)
+    missing = int(np.sum(sim.task_status != DONE))
+    return PlanOutcome(makespan + sim.t_limit * missing, done, sim.deadlock, sim.timeout)
+
+
 _REGISTRY: dict[str, Callable[..., OnlinePlanner | OfflinePlanner]] = {}
+
+_BUILTIN = {
+    # planner name -> module that registers it (imported on first use, so a planner's heavy
+    # dependencies (ortools, torch, ...) load only when that planner is asked for)
+    "random": "simple", "greedy": "simple",
+    "ga": "ga", "pso": "pso", "ha": "hungarian", "mmfa": "mmfa", "cbba": "cbba", "cpsat": "cpsat",
+    "policy": "policy",
+}
 
 
 def register(name: str):
+    """Class decorator: make a planner available to ``get_planner(name)``."""
     def deco(factory):
         _REGISTRY[name] = factory
         return factory
@@ -93,19 +141,28 @@ def register(name: str):
 
 
 def planner_names() -> list[str]:
-    _load_builtin()
-    return sorted(_REGISTRY)
+    """Names of the planners whose module exists in this checkout."""
+    import importlib.util
+    return sorted(n for n, mod in _BUILTIN.items()
+                  if n in _REGISTRY or importlib.util.find_spec(f"{__package__}.{mod}") is not None)
 
 
 def get_planner(name: str, **options) -> OnlinePlanner | OfflinePlanner:
-    _load_builtin()
+    """Build planner ``name`` with ``options`` (its constructor's keyword arguments)."""
+    if name not in _REGISTRY and name in _BUILTIN:
+        import importlib
+        try:
+            importlib.import_module(f"{__package__}.{_BUILTIN[name]}")
+        except ModuleNotFoundError as e:
+            if e.name == f"{__package__}.{_BUILTIN[name]}":
+                raise InputError("planner", name, "not available in this checkout") from None
+            raise
     if name not in _REGISTRY:
-        raise InputError("planner", name, f"unknown planner; known: {', '.join(sorted(_REGISTRY))}")
-    return _REGISTRY[name](**options)
-
-
-def _load_builtin() -> None:
-    from . import simple  # noqa: F401  (registers random, greedy)
+        raise InputError("planner", name, f"unknown planner; known: {', '.join(planner_names())}")
+    try:
+        return _REGISTRY[name](**options)
+    except TypeError as e:
+        raise InputError(f"planner {name} options", options, str(e)) from None
 
 
 def run_episode(instance: Instance, planner: OnlinePlanner | OfflinePlanner, seed: int = 0,
