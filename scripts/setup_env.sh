@@ -22,6 +22,7 @@ STAMP=$VENV/.hetuav-setup-stamp
 # (an exact pip freeze, made from requirements/<name>.in).
 REQUIREMENTS=(
     core
+    baselines
 )
 
 log() { echo "[setup_env] $*"; }
