@@ -1,0 +1,7 @@
+"""``python -m hetuav_ros``: the ``hetuav`` command line (``hetuav_ros/cli.py``)."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
