@@ -299,3 +299,22 @@ def test_residual_mission_from_a_start_state():
         sim.act(g.decide(sim.view()))
     assert sim.run_end[0] == pytest.approx(15.5)
     assert sim.end_time == pytest.approx(15.5 + 2.5)
+
+
+def test_failure_probability_perturbation_fails_uavs_and_ends_early():
+    from hetuav_ros.core.generator import generate_scenario
+    i = generate_scenario("S1", 11)
+    # every UAV fails within the first time unit: nothing can be done, and the episode ends
+    # as soon as nothing feasible remains (not at t_limit)
+    _, s = play(i, get_planner("greedy"), perturbation=Perturbation(failure_prob=1.0, failure_horizon=1.0))
+    assert all(u.segments[-1].kind == "failed" for u in s.uavs)
+    assert s.metrics["success_rate"] == 0.0
+    assert not s.outcome["timeout"] and s.outcome["end_time"] <= 1.0
+    assert all(t.status == "failed" for t in s.tasks)
+    # at 0.3 some UAVs fail; the drawn times are recorded in the schedule and match the failed segments
+    _, s = play(i, get_planner("greedy"), seed=2, perturbation=Perturbation(failure_prob=0.3))
+    ft = s.perturbation["failure_time"]
+    failed = [u.id for u in s.uavs if u.segments[-1].kind == "failed"]
+    assert 0 < sum(x is not None for x in ft) < i.n
+    for u in failed:
+        assert s.uavs[u].segments[-1].start == pytest.approx(ft[u])

@@ -375,3 +375,28 @@ def test_malformed_schedule_does_not_crash(inst):
     assert about(problems, "uav_0", "not finite")
     assert about(problems, "uav_1", "target 7")
     assert about(problems, "task 1", "[5]")
+
+
+def test_schedule_files_follow_their_schema_and_bad_ones_name_the_field(tmp_path):
+    import json as _json
+
+    import pytest as _pytest
+
+    from hetuav_ros.core.errors import ScheduleError
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.core.schedule import Schedule, load_schedule
+    from hetuav_ros.planners import get_planner, run_episode
+
+    inst = generate_scenario("S1", 3)
+    s = run_episode(inst, get_planner("greedy"), seed=3)
+    path = tmp_path / "s.json"
+    s.save(path)
+    assert load_schedule(path).to_dict() == s.to_dict()
+    d = _json.loads(path.read_text())
+    d["uavs"][2]["segments"][1]["start"] = "abc"
+    with _pytest.raises(ScheduleError, match=r"uavs\[2\]\.segments\[1\]\.start = 'abc'"):
+        Schedule.from_dict(d, "s.json")
+    d = _json.loads(path.read_text())
+    d["tasks"][0]["status"] = "maybe"
+    with _pytest.raises(ScheduleError, match=r"tasks\[0\]\.status"):
+        Schedule.from_dict(d, "s.json")

@@ -18,6 +18,7 @@ File format: JSON, ``{"format": "hetuav.schedule", "version": 1, ...}``; the sch
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -115,6 +116,7 @@ class Schedule:
             raise ScheduleError("format", d.get("format"), f"expected {SCHEDULE_FORMAT!r}", source)
         if d.get("version") != SCHEDULE_VERSION:
             raise ScheduleError("version", d.get("version"), f"only version {SCHEDULE_VERSION} is known", source)
+        _check_against_schema(d, source)
         try:
             uavs = [
                 UavTimeline(
@@ -154,6 +156,24 @@ class Schedule:
     def save(self, path: str | os.PathLike) -> None:
         """Write atomically: a failure leaves no half-written file."""
         write_atomic(path, self.to_json())
+
+
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "msg_schemas" / "schedule.schema.json"
+
+
+@functools.lru_cache(maxsize=1)
+def _schema_validator():
+    import jsonschema
+    return jsonschema.Draft202012Validator(json.loads(SCHEMA_PATH.read_text()))
+
+
+def _check_against_schema(d: dict[str, Any], source: str) -> None:
+    """Structure and types from msg_schemas/schedule.schema.json; the first error names its path."""
+    err = next(iter(sorted(_schema_validator().iter_errors(d), key=lambda e: list(e.absolute_path))), None)
+    if err is not None:
+        where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err.absolute_path).lstrip(".") or "$"
+        raise ScheduleError(where, err.instance if not isinstance(err.instance, (dict, list)) else type(err.instance).__name__,
+                            err.message if len(err.message) < 160 else err.message[:157] + "...", source)
 
 
 def load_schedule(path: str | os.PathLike) -> Schedule:

@@ -71,6 +71,14 @@ class StartState:
     task_open: np.ndarray
 
 
+def cct_countdown(cfg: SimConfig, instance: Instance, u: int, j: int, pos: np.ndarray, t_hist: float) -> float:
+    """CCT countdown tau of UAV u choosing task j from ``pos`` (Equation 5, floored at cct_min):
+    tau = alpha*d + beta*(k-1)*t_hist, d = flight time at nominal speed, k = coalition size estimate."""
+    d_est = float(np.linalg.norm(instance.task_pos[j] - np.asarray(pos))) / instance.uav_speed[u]
+    k = coalition_size_estimate(instance.task_req[j], instance.type_skills)
+    return max(cfg.cct_min, cfg.alpha * d_est + cfg.beta * (k - 1) * t_hist)
+
+
 def _stream(seed: int, name: int) -> np.random.Generator:
     """Independent random streams per purpose, so a perturbation does not shift the order draws."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), name]))
@@ -303,9 +311,7 @@ class Simulator:
         self.prelock[u] = j
         self.supply[j] += self.inst.uav_skills[u]
         if self.cfg.cct:
-            d_est = float(np.linalg.norm(self.inst.task_pos[j] - pos)) / self.inst.uav_speed[u]
-            k = coalition_size_estimate(self.inst.task_req[j], self.inst.type_skills)
-            tau = max(self.cfg.cct_min, self.cfg.alpha * d_est + self.cfg.beta * (k - 1) * self.t_hist)
+            tau = cct_countdown(self.cfg, self.inst, u, j, pos, self.t_hist)
             self.deadline[u] = self.t + tau
             self._push(self.t + tau, _EXPIRE, u, int(self.epoch[u]))
         if np.array_equal(pos, self.inst.task_pos[j]):
