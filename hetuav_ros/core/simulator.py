@@ -222,8 +222,11 @@ class Simulator:
         return pos
 
     def task_remaining(self) -> np.ndarray:
-        """(p, d) remaining requirement after the pre-locks."""
-        return np.maximum(self.inst.task_req - self.supply, 0)
+        """(p, d) remaining requirement after the pre-locks for open tasks; 0 for the others
+        (running or done: covered; hidden: not known; failed: out of the mission)."""
+        rem = np.maximum(self.inst.task_req - self.supply, 0)
+        rem[self.task_status != OPEN] = 0
+        return rem
 
     def mask(self, u: int | None = None) -> np.ndarray:
         u = self.deciding if u is None else u

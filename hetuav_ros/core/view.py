@@ -41,7 +41,9 @@ class UavView:
     uav_pos: np.ndarray
     """(n, dim) float: each UAV's position (last known)."""
     uav_state: np.ndarray
-    """(n,) int: FLYING, WAITING, EXECUTING, AT_BASE or FAILED."""
+    """(n,) int: FLYING, WAITING, EXECUTING, AT_BASE or FAILED. A UAV freed at this instant and
+    about to decide keeps its last physical state with target NO_TARGET (e.g. EXECUTING at a
+    task just finished, or a zero-length FLYING where a rollback caught it mid-air)."""
     uav_target: np.ndarray
     """(n,) int: task each UAV heads to / waits at / executes, NO_TARGET for the base."""
     uav_rem_exec: np.ndarray
@@ -53,7 +55,8 @@ class UavView:
     task_status: np.ndarray
     """(p,) int: HIDDEN, OPEN, RUNNING, DONE or TASK_FAILED."""
     task_remaining: np.ndarray
-    """(p, d) int: requirement minus the skills of the UAVs pre-locked on it, floored at 0."""
+    """(p, d) int: an open task's requirement minus the skills of the UAVs pre-locked on it,
+    floored at 0; 0 for tasks that are not open."""
     task_rem_exec: np.ndarray
     """(p,) float: remaining execution time of a running task (0 otherwise)."""
     t_hist: float
