@@ -419,13 +419,14 @@ class Simulator:
         open_ = self.task_status == OPEN
         if not open_.any():
             return
-        idle = np.flatnonzero((self.state == AT_BASE) | ((self.state == FLYING) & (self.target == NO_TARGET)))
-        woken = [int(u) for u in idle
-                 if u not in self._pending
-                 and legal_actions(self.task_status, remaining, self.inst.uav_skills[u], self.cfg.plan_mode)[1:].any()]
         if self.cfg.plan_mode:
-            woken = []  # an offline plan decides when its UAVs move; idle means its plan is over
-        self._free(woken)
+            return  # an offline plan decides when its UAVs move; idle means its plan is over
+        idle = np.flatnonzero((self.state == AT_BASE) | ((self.state == FLYING) & (self.target == NO_TARGET)))
+        if idle.size == 0:
+            return
+        # (p, k): open task j needs a skill idle UAV k has -- legal_actions for all idle UAVs at once
+        needed = ((remaining @ self.inst.uav_skills[idle].T) > 0) & open_[:, None]
+        self._free([int(u) for u in idle[needed.any(axis=0)] if u not in self._pending])
 
     # ------------------------------------------------------------------ task rules
     def _arrive_task(self, u: int, j: int, freed: list[int]) -> None:
