@@ -186,6 +186,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise CliError(f"--seed = {args.seed}: must be an integer >= 0")
     _check_outputs(args.output, args.gantt)
+    if args.record is not None:
+        import importlib.util
+        if importlib.util.find_spec("rerun") is None:
+            raise CliError("--record needs rerun-sdk; run: bash scripts/setup_env.sh viz")
+        if Path(args.record).is_dir():
+            raise CliError(f"--record = {args.record!r}: is a directory; give a file name")
     instance = _instance_from_args(args)
     perturbation = _perturbation(args)
     config = SimConfig(cct=not args.no_cct)
@@ -204,6 +210,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         return EXIT_INVALID
 
     written = _write_schedule_outputs(instance, schedule, args.output, args.gantt)
+    if args.record is not None:
+        from .viz.recording import record_schedule
+        written.append(Path(record_schedule(instance, schedule, args.record)))
     info = sys.stderr if args.json else sys.stdout
     if args.json:
         print(json.dumps(schedule.metrics, allow_nan=False))
@@ -583,6 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="share of tasks that appear during the episode, in [0, 1] (default 0)")
     p.add_argument("-o", "--output", metavar="SCHEDULE", help="write the schedule (JSON) here")
     p.add_argument("--gantt", metavar="PNG", help="write a Gantt chart of the schedule here")
+    p.add_argument("--record", metavar="RRD", help="write a Rerun recording of the mission here (needs rerun-sdk)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object instead of a table")
     p.add_argument("--help-metrics", action="store_true", help="print every metric's definition and exit")
     p.set_defaults(func=cmd_simulate)

@@ -23,6 +23,7 @@ STAMP=$VENV/.hetuav-setup-stamp
 REQUIREMENTS=(
     core
     baselines
+    viz
 )
 
 log() { echo "[setup_env] $*"; }
