@@ -171,6 +171,7 @@ class Simulator:
                 elif st.uav_ready[u] > self.t:
                     self.state[u] = EXECUTING  # busy (finishing a task) until it is ready
                     self._push(float(st.uav_ready[u]), _READY, u, 0)
+            self._fail_uncoverable([])  # tasks the survivors cannot cover are out of the mission
             self._free([u for u in range(n) if st.alive[u] and st.uav_ready[u] <= self.t])
         self._advance()
 
