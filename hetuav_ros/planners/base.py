@@ -97,13 +97,16 @@ class PlanOutcome:
     makespan: float
     """End time of the mission (t_limit on deadlock or timeout)."""
     tasks_done: int
+    tasks_missing: int
+    """Tasks of the (residual) mission not done."""
     deadlock: bool
     timeout: bool
+    t_limit: float
 
     @property
     def cost(self) -> float:
         """Fitness for search: makespan, plus t_limit per task not done (lower is better)."""
-        return self.makespan
+        return self.makespan + self.t_limit * self.tasks_missing
 
 
 def evaluate_plan(instance: Instance, plan: Plan, start: StartState | None = None,
@@ -118,7 +121,7 @@ def evaluate_plan(instance: Instance, plan: Plan, start: StartState | None = Non
     failed = sim.deadlock or sim.timeout
     makespan = sim.t_limit if failed else float(sim.end_time)
     missing = int(np.sum(sim.task_status != DONE))
-    return PlanOutcome(makespan + sim.t_limit * missing, done, sim.deadlock, sim.timeout)
+    return PlanOutcome(makespan, done, missing, sim.deadlock, sim.timeout, sim.t_limit)
 
 
 _REGISTRY: dict[str, Callable[..., OnlinePlanner | OfflinePlanner]] = {}

@@ -1,0 +1,109 @@
+#!/usr/bin/env python3
+"""Benchmark the CP-SAT planner: time to proven optimality, and quality against greedy.
+
+Part a: 10 generated instances (9 UAVs, 3 types, 8 tasks, d = 3; seeds 0..9, below the
+test-set seeds), time limit 30 s: status and the time CP-SAT took to prove optimality.
+Part b: the first 5 instances of the S1 and S2 test sets, time limit 60 s: objective,
+proven lower bound, gap, and the simulator's re-timed makespan against greedy's.
+
+Every schedule is run through the one simulator (``run_episode``) and checked with
+``validate_schedule``. Makespans in time units; times in wall-clock seconds.
+
+    .venv/bin/python scripts/bench_cpsat.py                  # both parts (about 15 min at most)
+    .venv/bin/python scripts/bench_cpsat.py --part a --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hetuav_ros.core.generator import generate  # noqa: E402
+from hetuav_ros.core.model import Instance  # noqa: E402
+from hetuav_ros.core.testsets import load_testset  # noqa: E402
+from hetuav_ros.core.validate import validate_schedule  # noqa: E402
+from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
+
+
+def run_one(inst: Instance, time_limit: float, num_workers: int, seed: int) -> dict:
+    """CP-SAT and greedy on one instance, both through the simulator and validated."""
+    greedy = run_episode(inst, get_planner("greedy"), seed=seed)
+    sched = run_episode(inst, get_planner("cpsat", time_limit=time_limit, num_workers=num_workers), seed=seed)
+    for who, s in (("greedy", greedy), ("cpsat", sched)):
+        problems = validate_schedule(inst, s)
+        if problems:
+            raise SystemExit(f"{inst.name}: the {who} schedule is invalid: {problems[:3]}")
+    info = sched.planner["info"]
+    return {
+        "instance": inst.name, "n": inst.n, "p": inst.p, "status": info["status"],
+        "wall_time": round(info["wall_time"], 3), "solve_time": round(sched.planner["solve_time"], 3),
+        "objective": info["objective"], "lower_bound": info["lower_bound"], "model_bound": info["model_bound"],
+        "gap": info["gap"], "retimed": sched.metrics["makespan"], "greedy": greedy.metrics["makespan"],
+        "hint_objective": info.get("hint_objective"),
+    }
+
+
+def fmt(x, nd=3) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def part_a(args) -> list[dict]:
+    print(f"## a) 9 UAVs, 3 types, 8 tasks, d = 3; time limit {args.limit_a:g} s, {args.workers} workers\n")
+    print("| instance | status | time to optimal (s) | objective | lower bound | re-timed | greedy |")
+    print("|---|---|---|---|---|---|---|")
+    rows = []
+    for seed in range(10):
+        inst = generate(9, 3, 8, 3, seed, name=f"gen-9x8-{seed}")
+        r = run_one(inst, args.limit_a, args.workers, seed=0)
+        rows.append(r)
+        t = fmt(r["wall_time"], 2) if r["status"] == "OPTIMAL" else f"> {args.limit_a:g}"
+        print(f"| {r['instance']} | {r['status']} | {t} | {fmt(r['objective'])} | {fmt(r['lower_bound'])} "
+              f"| {fmt(r['retimed'])} | {fmt(r['greedy'])} |", flush=True)
+    solved = [r for r in rows if r["status"] == "OPTIMAL"]
+    if solved:
+        times = sorted(r["wall_time"] for r in solved)
+        print(f"\nproven optimal: {len(solved)}/{len(rows)}; time to optimal: median {times[len(times) // 2]:.2f} s, "
+              f"max {times[-1]:.2f} s\n")
+    return rows
+
+
+def part_b(args) -> list[dict]:
+    print(f"## b) first {args.count} of S1 and S2; time limit {args.limit_b:g} s, {args.workers} workers\n")
+    print("| instance | status | wall (s) | objective | lower bound | gap | re-timed | greedy | re-timed / greedy |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for scenario in ("S1", "S2"):
+        for inst in load_testset(scenario, args.count):
+            r = run_one(inst, args.limit_b, args.workers, seed=0)
+            rows.append(r)
+            print(f"| {r['instance']} | {r['status']} | {fmt(r['wall_time'], 1)} | {fmt(r['objective'])} "
+                  f"| {fmt(r['lower_bound'])} | {fmt(100 * r['gap'], 1)} % | {fmt(r['retimed'])} | {fmt(r['greedy'])} "
+                  f"| {fmt(r['retimed'] / r['greedy'])} |", flush=True)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--part", choices=("a", "b", "ab"), default="ab", help="which part(s) to run")
+    ap.add_argument("--limit-a", type=float, default=30.0, help="time limit of part a (s)")
+    ap.add_argument("--limit-b", type=float, default=60.0, help="time limit of part b (s)")
+    ap.add_argument("--count", type=int, default=5, help="instances per test set in part b")
+    ap.add_argument("--workers", type=int, default=8, help="CP-SAT workers")
+    ap.add_argument("--json", type=Path, help="also write the rows to this JSON file")
+    args = ap.parse_args(argv)
+    out = {}
+    if "a" in args.part:
+        out["a"] = part_a(args)
+    if "b" in args.part:
+        out["b"] = part_b(args)
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
