@@ -615,6 +615,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="List the names accepted by 'hetuav simulate --planner', one per line.",
                        epilog="example:\n  hetuav planners")
     p.set_defaults(func=cmd_planners)
+    from .bench.cli import add_bench_parser
+    add_bench_parser(sub)
     parser.commands = dict(sub.choices)  # type: ignore[attr-defined]
     return parser
 

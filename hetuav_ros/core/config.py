@@ -29,6 +29,10 @@ class SimConfig:
     """Episode time limit; None = the instance's t_limit (100 by default, paper 4.1.3)."""
     plan_mode: bool = False
     """Executing an offline plan: any open task is a legal target and return to base is always legal."""
+    replan_on_events: bool = False
+    """Re-plan points: after a UAV failure or a task appearance, every alive UAV not executing
+    a task drops its pre-lock (not a rollback) and decides again from where it is, so an
+    offline planner can re-plan the residual problem (see planners/replan.py)."""
     max_decisions: int = 200_000
     """Safety net: more decisions than this in one episode is a bug, reported as an error."""
 

@@ -108,7 +108,7 @@ class Simulator:
 
     # ------------------------------------------------------------------ set-up
     def _reset(self) -> None:
-        inst, n, p, d, dim = self.inst, self.inst.n, self.inst.p, self.inst.d, self.inst.dim
+        inst, n, p, d = self.inst, self.inst.n, self.inst.p, self.inst.d
         self._rng_order = _stream(self.seed, 0)
         self._draw_perturbations()
         self.t = 0.0
@@ -139,6 +139,7 @@ class Simulator:
         self.runs: list[list[TaskRun]] = [[] for _ in range(p)]
         self.events: list[Event] = []
         self.decisions = 0
+        self.replan_points = 0
         self.rollbacks = np.zeros(n, dtype=np.int64)
         self._last_rollbacks = np.zeros(n, dtype=np.int64)
         self.timeout = self.deadlock = False
@@ -386,6 +387,23 @@ class Simulator:
     def _handle(self, kind: int, who: int, ep: int, freed: list[int]) -> None:
         if not self._is_live(kind, who, ep):
             return
+        self._handle_live(kind, who, freed)
+        if self.cfg.replan_on_events and kind in (_APPEAR, _FAIL):
+            self._replan_point(freed)
+
+    def _replan_point(self, freed: list[int]) -> None:
+        """Every alive UAV not executing a task drops its pre-lock and decides again."""
+        self.replan_points += 1
+        for u in range(self.inst.n):
+            state = self.state[u]
+            if state == FAILED or (state == EXECUTING and self._open_kind[u] == "execute"):
+                continue  # out, or busy until its task ends (it decides then)
+            if state in (WAITING, FLYING):
+                self._release(u)
+                self._stop_here(u)
+            freed.append(u)
+
+    def _handle_live(self, kind: int, who: int, freed: list[int]) -> None:
         if kind == _APPEAR:
             self.task_status[who] = OPEN
             self.events.append(Event(self.t, "appear", None, who))

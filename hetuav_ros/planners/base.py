@@ -176,6 +176,9 @@ def run_episode(instance: Instance, planner: OnlinePlanner | OfflinePlanner, see
     Solve time (planning + decisions, seconds) is recorded in ``schedule.planner``.
     """
     config = config or SimConfig()
+    if planner.kind == "offline" and perturbation is not None and perturbation.any:
+        from .replan import run_episode_replanning  # re-plans the residual problem after each event
+        return run_episode_replanning(instance, planner, seed, config, perturbation)
     t_start = time.perf_counter()
     info: dict[str, Any] = {}
     if planner.kind == "offline":

@@ -1,0 +1,238 @@
+"""``results.csv``: one row per run (scenario, planner, instance, seed, perturbation, CCT,
+planner options), the journal that makes a sweep resumable, and the gap columns.
+
+The file is appended to row by row while a sweep runs, so a sweep that is killed keeps every
+finished run (a half-written last line is dropped on the next read). At the end of a sweep
+it is rewritten once, atomically, sorted and with the gap columns recomputed.
+
+Cells are text: floats as ``repr`` (round-trip exact), booleans ``True``/``False``, None
+as an empty cell; ``planner_options`` and ``planner_info`` are compact JSON.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable
+
+from ..core.errors import InputError
+from ..core.metrics import METRIC_KEYS
+
+KEY_COLUMNS: tuple[str, ...] = ("scenario", "instance", "planner", "seed", "failure_prob", "param_variation",
+                                "dynamic_rate", "cct", "planner_options")
+"""A run's identity: a row with the same key is not run again on resume."""
+
+INFO_COLUMNS: tuple[str, ...] = ("lower_bound", "objective", "replans")
+"""Planner info lifted into columns (from ``schedule.planner["info"]``)."""
+
+GAP_COLUMNS: tuple[str, ...] = ("gap_to_best", "gap_to_lb")
+
+COLUMNS: tuple[str, ...] = (
+    KEY_COLUMNS + ("instance_digest", "valid", "error", "problems", "first_problem")
+    + METRIC_KEYS + ("solve_time", "wall_time") + INFO_COLUMNS + GAP_COLUMNS + ("planner_info",)
+)
+
+LOWER_BOUND_KEY = "lower_bound"
+"""Key of the proven lower bound on the makespan in CP-SAT's ``Plan.info``."""
+OBJECTIVE_KEY = "objective"
+"""Key of CP-SAT's best objective (a makespan in the simulator's time units) in its ``Plan.info``."""
+EXACT_PLANNER = "cpsat"
+"""Gaps are filled for an instance only when this planner has a row for it."""
+
+_BOOL_COLUMNS = {"valid", "cct", "timeout", "deadlock"}
+_INT_COLUMNS = {"seed", "problems", "tasks_done", "tasks_failed", "rollbacks", "decisions", "replans"}
+_STR_COLUMNS = {"scenario", "instance", "planner", "planner_options", "instance_digest", "error",
+                "first_problem", "planner_info"}
+
+
+# ---- cells --------------------------------------------------------------------------------
+def cell(value: Any) -> str:
+    """One CSV cell (see the module docstring); strings are made one line."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, float):
+        return "" if not math.isfinite(value) else repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if hasattr(value, "item"):  # numpy scalar
+        return cell(value.item())
+    return " ".join(str(value).split())
+
+
+def options_cell(options: dict[str, Any]) -> str:
+    return json.dumps(options, sort_keys=True, separators=(",", ":")) if options else ""
+
+
+def typed(column: str, text: str) -> Any:
+    """The value of a cell read back: bool, int, float, str or None (empty)."""
+    if text == "" or text is None:
+        return None
+    if column in _STR_COLUMNS:
+        return text
+    if column in _BOOL_COLUMNS:
+        return text == "True"
+    if column in _INT_COLUMNS:
+        try:
+            return int(text)
+        except ValueError:
+            return float(text)
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def text_row(row: dict[str, Any]) -> dict[str, str]:
+    """A row of typed values as text cells, one per column of ``COLUMNS``."""
+    return {c: (row[c] if isinstance(row.get(c), str) else cell(row.get(c))) for c in COLUMNS}
+
+
+def row_key(row: dict[str, str]) -> tuple[str, ...]:
+    """The key of a row of text cells."""
+    return tuple(row.get(c, "") for c in KEY_COLUMNS)
+
+
+# ---- the file -----------------------------------------------------------------------------
+def read_results(path: str | os.PathLike, source: str | None = None) -> list[dict[str, str]]:
+    """The rows of a results CSV as text cells; a half-written last line is dropped.
+    A file that is not a results CSV (no key columns) is an ``InputError``."""
+    p = Path(path)
+    source = source or str(p)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise InputError("results", str(p), f"cannot read: {e.strerror}", source) from None
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # the run being written when the sweep was killed
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames is None:
+        return []
+    missing = [c for c in KEY_COLUMNS + ("makespan",) if c not in reader.fieldnames]
+    if missing:
+        raise InputError("header", ",".join(reader.fieldnames)[:60], f"not a results CSV: no column {missing[0]!r}",
+                         source)
+    return [{k: (v if v is not None else "") for k, v in row.items() if k is not None} for row in reader]
+
+
+def write_results(path: str | os.PathLike, rows: Iterable[dict[str, Any]]) -> None:
+    """Write every row with the current ``COLUMNS``, atomically."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow(text_row(row))
+    write_text_atomic(path, buf.getvalue())
+
+
+def file_mode() -> int:
+    """The mode an ordinary new file gets under the current umask (0666 & ~umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` exactly (no newline added) through a temporary file and a rename."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+        os.chmod(tmp, file_mode())  # mkstemp makes 0600; give the file the usual mode
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class Journal:
+    """Appends finished runs to ``results.csv`` (header first when the file is new), one
+    flushed line each, so that a killed sweep loses at most the run being written."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            write_results(self.path, [])
+
+    def append(self, row: dict[str, Any]) -> None:
+        buf = io.StringIO()
+        csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore", lineterminator="\n").writerow(
+            text_row(row))
+        with open(self.path, "a") as f:
+            f.write(buf.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def header_of(path: str | os.PathLike) -> list[str] | None:
+    try:
+        with open(path, newline="") as f:
+            return next(csv.reader(f), None)
+    except OSError:
+        return None
+
+
+# ---- gaps ---------------------------------------------------------------------------------
+def nominal(row: dict[str, str]) -> bool:
+    """No perturbation: the gaps to the nominal optimum are meaningful only then."""
+    return all(not typed(c, row.get(c, "")) for c in ("failure_prob", "param_variation", "dynamic_rate"))
+
+
+def _complete(row: dict[str, str]) -> bool:
+    """A valid run that did every task and ended normally: its makespan is a feasible one."""
+    return (typed("valid", row.get("valid", "")) is True and not row.get("error")
+            and typed("success_rate", row.get("success_rate", "")) == 1.0
+            and not typed("timeout", row.get("timeout", "")) and not typed("deadlock", row.get("deadlock", "")))
+
+
+def compute_gaps(rows: list[dict[str, str]], reference: list[dict[str, str]] = ()) -> list[dict[str, str]]:
+    """Rows with ``gap_to_best`` and ``gap_to_lb`` filled in (text cells; others cleared).
+
+    For each instance (name and digest) that has a row of ``EXACT_PLANNER`` (here or in
+    ``reference``), on nominal rows only:
+
+    - best known = min over every complete run's makespan (all planners, seeds and CCT
+      settings, this file and the reference) and CP-SAT's ``objective``;
+    - lower bound = max of CP-SAT's ``lower_bound``;
+    - gap_to_best = makespan / best - 1, gap_to_lb = makespan / lower bound - 1, for every
+      complete run (a run that failed a task has makespan t_limit or misses work: no gap).
+    """
+    best: dict[tuple[str, str], float] = {}
+    bound: dict[tuple[str, str], float] = {}
+    exact: set[tuple[str, str]] = set()
+    for row in list(rows) + list(reference):
+        if not nominal(row):
+            continue
+        inst = (row.get("instance", ""), row.get("instance_digest", ""))
+        if row.get("planner") == EXACT_PLANNER and not row.get("error"):
+            exact.add(inst)
+            lb = typed("lower_bound", row.get("lower_bound", ""))
+            if isinstance(lb, float) and lb > 0:
+                bound[inst] = max(bound.get(inst, 0.0), lb)
+            obj = typed("objective", row.get("objective", ""))
+            if isinstance(obj, float) and obj > 0 and typed("valid", row.get("valid", "")):
+                best[inst] = min(best.get(inst, math.inf), obj)
+        if _complete(row):
+            best[inst] = min(best.get(inst, math.inf), float(row["makespan"]))
+    out = []
+    for row in rows:
+        row = dict(row)
+        row["gap_to_best"] = row["gap_to_lb"] = ""
+        inst = (row.get("instance", ""), row.get("instance_digest", ""))
+        if inst in exact and nominal(row) and _complete(row):
+            ms = float(row["makespan"])
+            if inst in best and best[inst] > 0:
+                row["gap_to_best"] = cell(ms / best[inst] - 1.0)
+            if inst in bound:
+                row["gap_to_lb"] = cell(ms / bound[inst] - 1.0)
+        out.append(row)
+    return out
