@@ -130,7 +130,7 @@ _BUILTIN = {
     # planner name -> module that registers it (imported on first use, so a planner's heavy
     # dependencies (ortools, torch, ...) load only when that planner is asked for)
     "random": "simple", "greedy": "simple",
-    "ga": "ga", "pso": "pso", "ha": "hungarian", "mmfa": "mmfa", "cbba": "cbba", "cpsat": "cpsat",
+    "dispatch": "decoding", "ga": "ga", "pso": "pso", "ha": "hungarian", "mmfa": "mmfa", "cbba": "cbba", "cpsat": "cpsat",
     "policy": "policy",
 }
 

@@ -1,0 +1,119 @@
+"""``pso``: particle swarm optimisation (pymoo) over random keys, decoded by ``decoding.Decoder``.
+
+A particle is a vector of task priorities in [0, 1]^k (k = tasks to plan); its priority
+order is the argsort of the keys (``order_from_keys``), decoded exactly as GA's
+permutations are (list scheduling with earliest-start minimal coalitions; deadlock-free).
+Fitness: ``evaluate_plan(...).cost``, the simulated makespan plus ``t_limit`` per task
+not done (the one simulator, nominal parameters).
+
+pymoo's ``PSO``: adaptive inertia and acceleration (Zhan et al.'s fuzzy strategy), velocity
+clamped to ``max_velocity_rate`` of the key range, the global best perturbed by polynomial
+mutation every iteration. The initial swarm is ``FloatRandomSampling`` with its first
+particles set to the keys of the decoder's earliest-start and nearest-first orders.
+
+Budget: ``n_gen`` iterations of ``pop_size`` particles (reproducible: the same seed gives
+the same plan); ``time_limit`` (seconds) stops earlier, at an iteration boundary, and then
+the result depends on the machine's speed. The defaults take about 10-20 s per S1 instance
+on the project's 2-core machines (see ``scripts/bench_metaheuristics.py``).
+
+Problems with at most ``EXACT_SIZE`` tasks to plan are solved by trying every order.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from pymoo.algorithms.soo.nonconvex.pso import PSO
+from pymoo.core.problem import Problem
+from pymoo.core.sampling import Sampling
+from pymoo.operators.sampling.rnd import FloatRandomSampling
+from pymoo.optimize import minimize
+
+from ..core.model import Instance
+from ..core.simulator import StartState
+from .base import OfflinePlanner, Plan, register
+from .decoding import (EXACT_SIZE, Decoder, OrderFitness, budget_termination, check_budget_int, check_prob,
+                       check_start, check_time_limit, keys_from_order, order_from_keys, seed_orders,
+                       solve_exactly)
+
+
+class KeyProblem(Problem):
+    """pymoo problem: minimise the fitness of the priority order of a random-key vector."""
+
+    def __init__(self, fitness: OrderFitness, size: int):
+        super().__init__(n_var=size, n_obj=1, xl=0.0, xu=1.0)
+        self.fitness = fitness
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        out["F"] = np.array([[self.fitness(order_from_keys(x))] for x in X])  # (swarm, 1)
+
+
+class SeededKeySampling(Sampling):
+    """``FloatRandomSampling`` with its first rows set to the keys of given orders."""
+
+    def __init__(self, seeds: list[list[int]]):
+        super().__init__()
+        self.seeds = seeds
+
+    def _do(self, problem, n_samples, *args, random_state=None, **kwargs):
+        X = FloatRandomSampling()._do(problem, n_samples, random_state=random_state)
+        for i, order in enumerate(self.seeds[:n_samples]):
+            X[i] = keys_from_order(order, problem.n_var)
+        return X
+
+
+@register("pso")
+class PsoPlanner(OfflinePlanner):
+    """Particle swarm over random keys (module docstring). Options:
+
+    - ``pop_size``: particles (>= 2);
+    - ``n_gen``: iterations (>= 1), counting the initial swarm as the first;
+    - ``time_limit``: seconds (None: no limit; set it and runs are no longer reproducible);
+    - ``max_velocity_rate``: velocity clamp, a fraction of the key range (0, 1].
+    The run's seed is ``plan(..., seed)``. Compared on training seeds of S1 and S2 at about
+    5000 evaluations: swarms of 25-100 and a clamp of 0.2 or 0.5 landed within noise of each
+    other (about 1% on the mean makespan).
+    """
+
+    name = "pso"
+
+    def __init__(self, pop_size: int = 50, n_gen: int = 200, time_limit: float | None = None,
+                 max_velocity_rate: float = 0.2):
+        self.pop_size = check_budget_int("pop_size", pop_size, 2)
+        self.n_gen = check_budget_int("n_gen", n_gen, 1)
+        self.time_limit = check_time_limit(time_limit)
+        self.max_velocity_rate = check_prob("max_velocity_rate", max_velocity_rate)
+        if self.max_velocity_rate == 0.0:
+            from ..core.errors import InputError
+            raise InputError("max_velocity_rate", max_velocity_rate, "must be in (0, 1]: particles must move")
+
+    def settings(self) -> dict[str, Any]:
+        return {"pop_size": self.pop_size, "n_gen": self.n_gen, "time_limit": self.time_limit,
+                "max_velocity_rate": self.max_velocity_rate}
+
+    def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
+        seed = check_budget_int("seed", seed, 0)
+        check_start(instance, start)
+        t0 = time.perf_counter()
+        decoder = Decoder(instance, start)
+        fitness = OrderFitness(decoder, start)
+        size = decoder.size
+        seeds = seed_orders(decoder)
+        seed_cost = fitness(seeds[0])
+        generations = 0
+        if size <= EXACT_SIZE:
+            solve_exactly(fitness, size)
+        else:
+            algorithm = PSO(pop_size=self.pop_size, sampling=SeededKeySampling(seeds),
+                            max_velocity_rate=self.max_velocity_rate)
+            res = minimize(KeyProblem(fitness, size), algorithm, budget_termination(self.n_gen, self.time_limit),
+                           seed=seed, verbose=False)
+            generations = int(res.algorithm.n_iter) - 1
+        plan = fitness.plan()
+        plan.info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
+                     "generations": generations, "best_cost": float(fitness.best_cost),
+                     "decoder_cost": float(seed_cost), "tasks_planned": size,
+                     "plan_time": time.perf_counter() - t0}
+        return plan
