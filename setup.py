@@ -42,6 +42,8 @@ setup(
     entry_points={
         "console_scripts": [
             "hetuav = hetuav_ros.cli:main",
+            "uav_node = hetuav_ros.ros.uav_node:main",
+            "world_sim = hetuav_ros.ros.world_sim:main",
         ],
     },
 )

@@ -218,7 +218,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(json.dumps(schedule.metrics, allow_nan=False))
     else:
         _print_run_header(instance, schedule)
-        _print_metrics(schedule.metrics)
+        print_metrics(schedule.metrics)
     for path in written:
         print(f"wrote {path}", file=info)
     return EXIT_OK
@@ -344,7 +344,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     _print_run_header(instance, schedule)
     _print_timelines(instance, schedule, args.segments)
     metrics = schedule.metrics or _computed_metrics(instance, schedule)
-    _print_metrics(metrics)
+    print_metrics(metrics)
     try:
         problems = validate_schedule(instance, schedule)
     except Exception as e:  # shown, not fatal: show is for looking at odd files too
@@ -368,30 +368,30 @@ def _print_instance(instance, schedule) -> None:
     meta = instance.meta or {}
     origin = ", ".join(f"{k} {meta[k]}" for k in ("scenario", "seed", "generator") if meta.get(k) is not None)
     print(f"instance {instance.name or '(unnamed)'}: n={instance.n} UAVs, m={instance.m} types, "
-          f"p={instance.p} tasks, d={instance.d} skills, dim={instance.dim}, t_limit={_num(instance.t_limit)}"
+          f"p={instance.p} tasks, d={instance.d} skills, dim={instance.dim}, t_limit={format_number(instance.t_limit)}"
           + (f" ({origin})" if origin else ""))
     rows = []
     first = 0
     for i, t in enumerate(instance.uav_types):
         ids = f"uav_{first}" if t.count == 1 else f"uav_{first}..uav_{first + t.count - 1}"
-        rows.append([str(i), _bits(t.skills), _vec(t.base), _num(t.speed), str(t.count), ids])
+        rows.append([str(i), _bits(t.skills), _vec(t.base), format_number(t.speed), str(t.count), ids])
         first += t.count
-    _table("UAV types", ["type", "skills", "base", "speed", "count", "UAVs"], rows)
+    print_table("UAV types", ["type", "skills", "base", "speed", "count", "UAVs"], rows)
 
     columns = ["task", "position", "requirement", "duration"]
     if schedule is not None:
         columns += ["status", "done at", "coalition"]
     rows = []
     for j, t in enumerate(instance.tasks):
-        row = [str(j), _vec(t.position), _bits(t.requirement), _num(t.duration)]
+        row = [str(j), _vec(t.position), _bits(t.requirement), format_number(t.duration)]
         if schedule is not None:
             rec = schedule.tasks[j] if j < len(schedule.tasks) else None
             run = rec.done_run if rec is not None else None
             row += [rec.status if rec is not None else "-",
-                    f"{_num(run.start)}..{_num(run.end)}" if run is not None else "-",
+                    f"{format_number(run.start)}..{format_number(run.end)}" if run is not None else "-",
                     " ".join(f"uav_{u}" for u in run.coalition) if run is not None else "-"]
         rows.append(row)
-    _table("tasks", columns, rows)
+    print_table("tasks", columns, rows)
 
 
 def _print_run_header(instance, schedule) -> None:
@@ -405,8 +405,8 @@ def _print_run_header(instance, schedule) -> None:
           f" (seed {planner.get('seed', '?')}"
           + (f", solve time {solve:.3f} s" if isinstance(solve, (int, float)) else "") + ")"
           + f", CCT {'on' if (schedule.sim or {}).get('cct', True) else 'off'}"
-          + (", perturbation " + " ".join(f"{k}={_num(v)}" for k, v in pert.items()) if pert else "")
-          + f", ended at t={_num(outcome.get('end_time'))}" + (f" ({', '.join(flags)})" if flags else ""))
+          + (", perturbation " + " ".join(f"{k}={format_number(v)}" for k, v in pert.items()) if pert else "")
+          + f", ended at t={format_number(outcome.get('end_time'))}" + (f" ({', '.join(flags)})" if flags else ""))
 
 
 def _print_timelines(instance, schedule, segments: bool) -> None:
@@ -421,25 +421,25 @@ def _print_timelines(instance, schedule, segments: bool) -> None:
             if s.kind in busy:
                 busy[s.kind] += float(s.end) - float(s.start)
             if s.kind == "execute":
-                executed.append(f"t{s.target}@{_num(s.start)}")
+                executed.append(f"t{s.target}@{format_number(s.start)}")
         if uav_failed(segs):
-            end = f"failed {_num(segs[-1].start)}"
+            end = f"failed {format_number(segs[-1].start)}"
         elif segs and _same_point(segs[-1].end_pos, instance.uav_base[tl.id]):
-            end = f"home {_num(total_time(segs))}"
+            end = f"home {format_number(total_time(segs))}"
         else:
-            end = f"away {_num(segs[-1].end) if segs else '-'}"
-        rows.append([f"uav_{tl.id}", str(tl.type), " ".join(executed) or "-", _num(busy["fly"]),
-                     _num(busy["wait"]), _num(busy["execute"]), end])
-    _table("per-UAV timeline", ["UAV", "type", "executes (task@start)", "fly", "wait", "execute", "end"], rows)
+            end = f"away {format_number(segs[-1].end) if segs else '-'}"
+        rows.append([f"uav_{tl.id}", str(tl.type), " ".join(executed) or "-", format_number(busy["fly"]),
+                     format_number(busy["wait"]), format_number(busy["execute"]), end])
+    print_table("per-UAV timeline", ["UAV", "type", "executes (task@start)", "fly", "wait", "execute", "end"], rows)
     if not segments:
         return
     for tl in schedule.uavs:
-        print(f"uav_{tl.id} (type {tl.type}, speed {_num(tl.speed)}):")
+        print(f"uav_{tl.id} (type {tl.type}, speed {format_number(tl.speed)}):")
         for k, s in enumerate(tl.segments):
             where = "base" if s.target is None else f"task {s.target}"
             what = {"fly": f"fly to {where}", "wait": f"wait at {where}", "execute": f"execute {where}",
                     "base": "at base", "failed": "failed"}.get(s.kind, s.kind)
-            print(f"  {k:3d}  {_num(s.start):>8} .. {_num(s.end):>8}  {what}  "
+            print(f"  {k:3d}  {format_number(s.start):>8} .. {format_number(s.end):>8}  {what}  "
                   f"{_vec(s.start_pos)} -> {_vec(s.end_pos)}")
 
 
@@ -467,7 +467,7 @@ def _load_schedule(path: str):
     return load_schedule(path)
 
 
-def _num(x: Any) -> str:
+def format_number(x: Any) -> str:
     if x is None:
         return "-"
     if isinstance(x, bool):
@@ -487,23 +487,23 @@ def _bits(v: Sequence[int]) -> str:
     return "".join(str(int(x)) for x in v) if all(0 <= int(x) <= 9 for x in v) else str(list(v))
 
 
-def _print_metrics(metrics: dict[str, Any]) -> None:
+def print_metrics(metrics: dict[str, Any]) -> None:
     from .core.metrics import METRICS
 
     known = {k for k, _ in METRICS}
-    rows = [[k, _num(metrics.get(k)), definition] for k, definition in METRICS if k in metrics]
-    rows += [[k, _num(v), ""] for k, v in metrics.items() if k not in known]
-    _table("metrics", ["metric", "value", "definition"], rows, right=(1,))
+    rows = [[k, format_number(metrics.get(k)), definition] for k, definition in METRICS if k in metrics]
+    rows += [[k, format_number(v), ""] for k, v in metrics.items() if k not in known]
+    print_table("metrics", ["metric", "value", "definition"], rows, right=(1,))
 
 
 def _print_metric_definitions() -> int:
     from .core.metrics import METRICS
 
-    _table("metrics (docs/METRICS.md)", ["metric", "definition"], [[k, d] for k, d in METRICS])
+    print_table("metrics (docs/METRICS.md)", ["metric", "definition"], [[k, d] for k, d in METRICS])
     return EXIT_OK
 
 
-def _table(title: str, columns: list[str], rows: list[list[str]], right: Sequence[int] = ()) -> None:
+def print_table(title: str, columns: list[str], rows: list[list[str]], right: Sequence[int] = ()) -> None:
     """Print a table with rich when available, else as aligned plain text."""
     rich = _rich()
     if rich is not None:

@@ -24,6 +24,7 @@ REQUIREMENTS=(
     core
     baselines
     viz
+    ros
 )
 
 log() { echo "[setup_env] $*"; }

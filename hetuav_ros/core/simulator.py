@@ -48,7 +48,7 @@ from .errors import InputError
 from .model import Instance, coalition_size_estimate
 from .schedule import Event, Schedule, Segment, TaskRecord, TaskRun, UavTimeline
 from .view import (AT_BASE, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN, RUNNING,
-                   TASK_FAILED, WAITING, UavView, legal_actions)
+                   TASK_FAILED, WAITING, UavView, legal_actions, remaining_requirement)
 
 # Event kinds, in the order events of one instant are processed.
 _APPEAR, _TASK_DONE, _ARRIVE, _READY, _EXPIRE, _FAIL = 0, 1, 2, 3, 4, 5
@@ -209,6 +209,11 @@ class Simulator:
         return self._pending[0] if self._pending else None
 
     @property
+    def pending(self) -> tuple[int, ...]:
+        """Every UAV that must decide now, in the seeded order (``deciding`` first)."""
+        return tuple(self._pending)
+
+    @property
     def t_hist(self) -> float:
         return self.gather_sum / self.gather_count if self.gather_count else self.cfg.t_hist0
 
@@ -224,11 +229,8 @@ class Simulator:
         return pos
 
     def task_remaining(self) -> np.ndarray:
-        """(p, d) remaining requirement after the pre-locks for open tasks; 0 for the others
-        (running or done: covered; hidden: not known; failed: out of the mission)."""
-        rem = np.maximum(self.inst.task_req - self.supply, 0)
-        rem[self.task_status != OPEN] = 0
-        return rem
+        """(p, d) remaining requirement after the pre-locks (``view.remaining_requirement``)."""
+        return remaining_requirement(self.inst.task_req, self.supply, self.task_status)
 
     def mask(self, u: int | None = None) -> np.ndarray:
         u = self.deciding if u is None else u
@@ -289,6 +291,23 @@ class Simulator:
             return
         self.failure_time[u] = min(self.failure_time[u], t)
         self._push(t, _FAIL, u, 0)
+
+    def fail_now(self, u: int) -> None:
+        """UAV u fails at the current time, at once (a live kill): unlike ``inject_failure(u, t)``,
+        an event processed once no UAV is deciding, it leaves ``pending`` immediately, so a
+        dead UAV that was due to decide cannot stall the mission."""
+        if not 0 <= u < self.inst.n:
+            raise InputError("uav", u, f"UAV ids are integers in [0, {self.inst.n})")
+        if self.done or self.state[u] == FAILED:
+            return
+        self.failure_time[u] = min(self.failure_time[u], self.t)
+        freed: list[int] = []
+        self._fail(u, freed)
+        if self.cfg.replan_on_events:
+            self._replan_point(freed)
+        self._start_ready(freed)
+        self._free(freed)
+        self._advance()
 
     def take_rollbacks(self) -> np.ndarray:
         """(n,) rollbacks per UAV since the last call (for per-step CCT penalties)."""

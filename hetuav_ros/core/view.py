@@ -77,6 +77,15 @@ class UavView:
         return np.linalg.norm(pts - self.pos[None, :], axis=1) / inst.uav_speed[self.uav]
 
 
+def remaining_requirement(task_req: np.ndarray, supply: np.ndarray, task_status: np.ndarray) -> np.ndarray:
+    """(p, d) the remaining requirement: an open task's requirement minus ``supply`` (the summed
+    skills of the UAVs pre-locked on it), floored at 0; 0 for tasks that are not open
+    (running or done: covered; hidden: not known; failed: out of the mission)."""
+    rem = np.maximum(task_req - supply, 0)
+    rem[task_status != OPEN] = 0
+    return rem
+
+
 def contributes(task_remaining: np.ndarray, skills: np.ndarray) -> np.ndarray:
     """(p,) bool: the UAV's skills still help: remaining requirement > 0 on a skill it has."""
     return (task_remaining @ skills) > 0

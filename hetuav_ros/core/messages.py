@@ -1,0 +1,301 @@
+"""The messages of the decentralised deployment and the ONE codec that reads and writes them.
+
+No ROS here: a transport (``hetuav_ros.transport``) moves the encoded bytes; this module
+says what they mean and refuses what is wrong. Two message types, each with a versioned
+JSON Schema in ``msg_schemas/`` (``tests/test_messages.py`` checks they agree):
+
+``UavBroadcast`` (``hetuav.uav_broadcast/1``), UAV -> everyone, on the ONE shared topic
+    What a UAV says about itself: ``hello`` (up, configured, which peers it hears),
+    ``prelock`` (its target task, the task's remaining requirement after its
+    contribution, its CCT deadline), ``base`` (going home), ``commit`` (its coalition
+    started with it), ``rollback`` (its countdown expired). Each with its id and a
+    sequence number, strictly increasing per UAV.
+
+``WorldState`` (``hetuav.world_state/1``), world simulator -> everyone
+    What sensors see at simulation time ``t``: UAV positions and physical states, task
+    states and start counts, the mean gathering time; which UAVs are free to decide
+    (``deciders``, each with a ticket); decisions it refused (``rejected``); and, per
+    UAV, the last broadcast it has applied (``applied``), so a decider can wait until it
+    has heard everything the world has acted on. It never carries pre-locks, targets or
+    remaining requirements: those a UAV learns only from the other UAVs' broadcasts.
+
+Decoding is two steps, both in ``Codec``: ``msgspec`` checks the JSON and the types
+(malformed, unknown version), then ``Codec`` checks the values against the mission (ids in
+range, vector lengths, finite times, the run id). Every refusal is a ``MessageRejected``
+with a ``reason`` from ``REJECT_REASONS``; ``MessageStats`` counts them and logs the first
+few of each reason. Nothing is ever half-applied: a message is either accepted whole or
+dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from typing import Annotated, Literal
+
+import msgspec
+
+BROADCAST_SCHEMA = "hetuav.uav_broadcast/1"
+WORLD_SCHEMA = "hetuav.world_state/1"
+
+MAX_MESSAGE_BYTES = 1 << 20
+"""Larger payloads are refused before parsing (a world state of 1000 UAVs is ~100 kB)."""
+MAX_ID = 100_000
+"""Upper bound on UAV and task ids a message may carry before the mission check."""
+
+BROADCAST_KINDS = ("hello", "prelock", "base", "commit", "rollback")
+PHASES = ("discovery", "running", "done")
+
+REJECT_REASONS = (
+    "too_large",        # payload over MAX_MESSAGE_BYTES
+    "malformed",        # not JSON, or a field of the wrong type, missing or unknown
+    "unknown_version",  # a schema id this codec does not know (another version)
+    "out_of_range",     # a value outside what the mission allows (id, vector length, time)
+    "foreign_run",      # a message of another mission (run id) on the same topic
+    "unknown_uav",      # a UAV id that is not in this mission
+    "duplicate",        # a sequence number already seen from that sender
+    "reordered",        # older than the last one seen from that sender
+    "inconsistent",     # well-formed but contradicting the protocol (e.g. wrong ticket)
+)
+
+_Id = Annotated[int, msgspec.Meta(ge=-1, le=MAX_ID)]
+_Count = Annotated[int, msgspec.Meta(ge=0, le=1 << 53)]
+_Str = Annotated[str, msgspec.Meta(max_length=128)]
+_List = msgspec.Meta(max_length=MAX_ID)
+
+
+class UavBroadcast(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=BROADCAST_SCHEMA):
+    """One UAV's broadcast. Fields a kind does not use keep their defaults."""
+
+    run: _Str
+    """Mission id: messages of another mission are foreign."""
+    uav: _Id
+    """Sender id, 0..n-1."""
+    seq: Annotated[int, msgspec.Meta(ge=1, le=1 << 53)]
+    """Sequence number, strictly increasing per sender (all kinds share it)."""
+    kind: Literal["hello", "prelock", "base", "commit", "rollback"]
+    t: float = 0.0
+    """Simulation time of what it reports (decision, commit, rollback)."""
+    target: _Id = -1
+    """prelock / commit / rollback: the task (0-based); base: -1."""
+    remaining: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=1 << 31)]], msgspec.Meta(max_length=1024)] = []
+    """prelock: the task's remaining requirement after this UAV's contribution (d entries)."""
+    deadline: float | None = None
+    """prelock with CCT: simulation time its countdown expires (t + tau, Equation 5)."""
+    task_runs: _Count = 0
+    """prelock: the task's start count it saw; commit: the count after the start it joined."""
+    ticket: _Count = 0
+    """prelock / base: the world's ticket this decision answers (0 = not an answer)."""
+    peers: Annotated[list[_Id], _List] = []
+    """hello: ids of the peers heard so far (discovery is complete when everyone hears everyone)."""
+    world_seen: bool = False
+    """hello: it has received the world simulator's state."""
+    digest: _Str = ""
+    """hello: digest of its instance and simulation settings (must equal the world's)."""
+    free_wall: float = 0.0
+    """prelock / base: wall-clock time (Unix seconds) it learnt it was free (latency)."""
+
+
+class Decider(msgspec.Struct, forbid_unknown_fields=True):
+    uav: _Id
+    ticket: Annotated[int, msgspec.Meta(ge=1, le=1 << 53)]
+    sync: bool = True
+    """Wait until every broadcast in ``WorldState.applied`` has been heard before deciding."""
+
+
+class Rejection(msgspec.Struct, forbid_unknown_fields=True):
+    uav: _Id
+    ticket: _Count
+    reason: _Str
+
+
+class WorldState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=WORLD_SCHEMA):
+    """The world simulator's sensed state at simulation time ``t`` (arrays: n UAVs, p tasks)."""
+
+    run: _Str
+    seq: Annotated[int, msgspec.Meta(ge=1, le=1 << 53)]
+    phase: Literal["discovery", "running", "done"]
+    t: float
+    digest: _Str
+    """Digest of the instance and simulation settings (``mission_digest``)."""
+    uav_pos: Annotated[list[Annotated[list[float], msgspec.Meta(max_length=3)]], _List] = []
+    uav_state: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=4)]], _List] = []
+    uav_rem_exec: Annotated[list[float], _List] = []
+    uav_rem_flight: Annotated[list[float], _List] = []
+    uav_waiting: Annotated[list[float], _List] = []
+    task_status: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=4)]], _List] = []
+    task_rem_exec: Annotated[list[float], _List] = []
+    task_runs: Annotated[list[_Count], _List] = []
+    t_hist: float = 0.0
+    deciders: Annotated[list[Decider], _List] = []
+    applied: Annotated[list[_Count], _List] = []
+    """Per UAV, the highest broadcast seq the world has applied (0 = none)."""
+    rejected: Annotated[list[Rejection], _List] = []
+    outcome: Annotated[str, msgspec.Meta(max_length=64)] = ""
+    """phase done: "success", "deadlock", "timeout", "incomplete" or "aborted"."""
+
+
+class MessageRejected(Exception):
+    """A message refused by the codec; ``reason`` is one of ``REJECT_REASONS``."""
+
+    def __init__(self, reason: str, detail: str):
+        assert reason in REJECT_REASONS, reason
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}")
+
+
+_broadcast_decoder = msgspec.json.Decoder(UavBroadcast)
+_world_decoder = msgspec.json.Decoder(WorldState)
+
+
+def _enc_hook(x):
+    item = getattr(x, "item", None)  # numpy scalars (np.float64, np.int64) as Python numbers
+    if item is not None and getattr(x, "shape", None) == ():
+        return item()
+    raise NotImplementedError(f"cannot encode {type(x).__name__}")
+
+
+_encoder = msgspec.json.Encoder(enc_hook=_enc_hook)
+
+
+def mission_digest(instance_digest: str, sim_settings: dict) -> str:
+    """What every node of one mission must agree on: the instance and the simulation rules."""
+    import hashlib
+    import json
+
+    text = json.dumps({"instance": instance_digest, "sim": sim_settings}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+class Codec:
+    """Encode and validate the messages of one mission (its run id and sizes).
+
+    ``decode_*`` return the message or raise ``MessageRejected``; they never change any
+    state, so a caller that drops rejected messages keeps its state intact.
+    """
+
+    def __init__(self, run: str, n: int, p: int, d: int, dim: int):
+        self.run, self.n, self.p, self.d, self.dim = run, n, p, d, dim
+
+    @staticmethod
+    def encode(msg: UavBroadcast | WorldState) -> bytes:
+        return _encoder.encode(msg)
+
+    # ---------------------------------------------------------------- decoding
+    def decode_broadcast(self, data: bytes | str) -> UavBroadcast:
+        msg = self._parse(data, _broadcast_decoder, BROADCAST_SCHEMA)
+        self._check_run(msg.run)
+        if not 0 <= msg.uav < self.n:
+            raise MessageRejected("unknown_uav", f"uav = {msg.uav}: this mission has UAVs 0..{self.n - 1}")
+        _finite_time("t", msg.t)
+        _finite("free_wall", msg.free_wall)
+        kind = msg.kind
+        if kind in ("prelock", "commit", "rollback"):
+            if not 0 <= msg.target < self.p:
+                raise MessageRejected("out_of_range", f"{kind}: target = {msg.target}: tasks are 0..{self.p - 1}")
+        elif msg.target != -1:
+            raise MessageRejected("out_of_range", f"{kind}: target = {msg.target}: must be -1")
+        if kind == "prelock":
+            if len(msg.remaining) != self.d:
+                raise MessageRejected("out_of_range", f"prelock: remaining has {len(msg.remaining)} entries, "
+                                                      f"expected d = {self.d}")
+            if msg.deadline is not None:
+                _finite_time("deadline", msg.deadline)
+                if msg.deadline < msg.t:
+                    raise MessageRejected("out_of_range", f"prelock: deadline = {msg.deadline} < t = {msg.t}")
+        elif msg.remaining or msg.deadline is not None:
+            raise MessageRejected("out_of_range", f"{kind}: remaining and deadline are only for prelock")
+        if kind in ("prelock", "base") and msg.ticket < 1:
+            raise MessageRejected("out_of_range", f"{kind}: ticket = {msg.ticket}: a decision answers a ticket >= 1")
+        if msg.peers and (kind != "hello" or len(set(msg.peers)) != len(msg.peers)
+                          or any(not 0 <= w < self.n or w == msg.uav for w in msg.peers)):
+            raise MessageRejected("out_of_range", f"{kind}: peers = {msg.peers[:10]}: distinct other UAV ids, "
+                                                  f"hello only")
+        return msg
+
+    def decode_world(self, data: bytes | str) -> WorldState:
+        msg = self._parse(data, _world_decoder, WORLD_SCHEMA)
+        self._check_run(msg.run)
+        _finite_time("t", msg.t)
+        _finite("t_hist", msg.t_hist)
+        if msg.phase == "discovery":
+            return msg
+        n, p = self.n, self.p
+        for name, size in (("uav_pos", n), ("uav_state", n), ("uav_rem_exec", n), ("uav_rem_flight", n),
+                           ("uav_waiting", n), ("applied", n), ("task_status", p), ("task_rem_exec", p),
+                           ("task_runs", p)):
+            got = len(getattr(msg, name))
+            if got != size:
+                raise MessageRejected("out_of_range", f"{name} has {got} entries, expected {size}")
+        for i, xy in enumerate(msg.uav_pos):
+            if len(xy) != self.dim or not all(math.isfinite(c) for c in xy):
+                raise MessageRejected("out_of_range", f"uav_pos[{i}] = {xy}: expected {self.dim} finite numbers")
+        for name in ("uav_rem_exec", "uav_rem_flight", "uav_waiting", "task_rem_exec"):
+            for i, x in enumerate(getattr(msg, name)):
+                if not (math.isfinite(x) and x >= 0):
+                    raise MessageRejected("out_of_range", f"{name}[{i}] = {x}: expected a finite number >= 0")
+        if msg.t_hist < 0:
+            raise MessageRejected("out_of_range", f"t_hist = {msg.t_hist}: expected >= 0")
+        for dec in msg.deciders:
+            if not 0 <= dec.uav < n:
+                raise MessageRejected("unknown_uav", f"deciders: uav = {dec.uav}: this mission has UAVs 0..{n - 1}")
+        for rej in msg.rejected:
+            if not 0 <= rej.uav < n:
+                raise MessageRejected("unknown_uav", f"rejected: uav = {rej.uav}: this mission has UAVs 0..{n - 1}")
+        return msg
+
+    def _parse(self, data: bytes | str, decoder: msgspec.json.Decoder, schema: str):
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise MessageRejected("too_large", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+        try:
+            return decoder.decode(data)
+        except msgspec.ValidationError as e:
+            text = str(e)
+            if "`$.schema`" in text or "Missing required field `schema`" in text:
+                raise MessageRejected("unknown_version", f"{text} (this codec reads {schema})") from None
+            raise MessageRejected("malformed", text) from None
+        except (msgspec.DecodeError, UnicodeDecodeError, TypeError, ValueError) as e:
+            raise MessageRejected("malformed", str(e)) from None
+
+    def _check_run(self, run: str) -> None:
+        if run != self.run:
+            raise MessageRejected("foreign_run", f"run = {run!r}, this mission is {self.run!r}")
+
+
+def _finite(name: str, x: float) -> None:
+    if not math.isfinite(x):
+        raise MessageRejected("out_of_range", f"{name} = {x}: expected a finite number")
+
+
+def _finite_time(name: str, x: float) -> None:
+    if not (math.isfinite(x) and x >= 0):
+        raise MessageRejected("out_of_range", f"{name} = {x}: expected a finite time >= 0")
+
+
+class MessageStats:
+    """Counts accepted and refused messages by reason, and logs the first few of each reason.
+
+    ``log_first`` refusals of each reason are logged at WARNING, later ones every
+    ``log_every``-th, so a flood of bad messages cannot flood the log.
+    """
+
+    def __init__(self, logger: logging.Logger, log_first: int = 5, log_every: int = 1000):
+        self.log = logger
+        self.accepted: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.log_first, self.log_every = log_first, log_every
+
+    def accept(self, what: str) -> None:
+        self.accepted[what] += 1
+
+    def reject(self, err: MessageRejected, where: str) -> None:
+        self.rejected[err.reason] += 1
+        k = self.rejected[err.reason]
+        if k <= self.log_first or k % self.log_every == 0:
+            self.log.warning("dropped message on %s (%s #%d): %s", where, err.reason, k, err.detail[:300])
+
+    def to_dict(self) -> dict:
+        return {"accepted": dict(self.accepted), "rejected": dict(self.rejected),
+                "rejected_total": sum(self.rejected.values())}

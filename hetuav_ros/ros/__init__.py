@@ -1,0 +1,10 @@
+"""The decentralised deployment: one UAV agent per UAV and a world simulator, exchanging
+messages (``hetuav_ros.core.messages``) over a transport (``hetuav_ros.transport``).
+
+- ``belief``, ``uav_agent``, ``world_agent``: the logic, free of any middleware (no ROS import);
+- ``uav_node``, ``world_sim``: the ROS 2 nodes (console scripts ``uav_node``, ``world_sim``);
+- ``in_process``: a whole mission in one process (tests);
+- ``launch``: starting, watching and cleaning up the node processes (``scripts/launch_swarm.py``).
+
+docs/ROS.md describes the protocol, the time modes and the CCT countdown.
+"""

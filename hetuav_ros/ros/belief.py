@@ -1,0 +1,135 @@
+"""What one UAV knows, built from the messages it received and nothing else.
+
+Two sources (see ``hetuav_ros.core.messages``):
+
+- the world simulator's ``WorldState``: what sensors see (positions, physical states,
+  flight and execution progress, task states and start counts, the mean gathering time);
+- the other UAVs' ``UavBroadcast``: their intentions (pre-locks, going home, commits,
+  rollbacks). Pre-locks, targets and remaining requirements come ONLY from here.
+
+``Belief.view()`` turns them into the core's ``UavView``, the same structure the simulator
+builds from its ground truth, so the planner and the observation builder cannot tell them
+apart. When the belief has heard every broadcast the world has applied, the view equals
+the simulator's view exactly; the rules below are the simulator's, read from the outside:
+
+- UAV w's pre-lock on task j is live while w's latest broadcast is that pre-lock, j is
+  open and has not started since (its start count still equals the one w saw when it
+  pre-locked; a start consumes every pre-lock on it: members become the coalition, the
+  others are released), and w has not failed.
+- w's target is j while its pre-lock is live, or while j runs the start w joined
+  (start count = stamp + 1, w executing); otherwise (base, rollback, abandoned, task
+  done or interrupted, failed) it has none.
+- an open task's remaining requirement is its requirement minus the skills of the live
+  pre-locks on it, floored at 0; a task that is not open has 0 (``UavView.task_remaining``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.config import SimConfig
+from ..core.messages import MessageRejected, UavBroadcast, WorldState
+from ..core.model import Instance
+from ..core.view import EXECUTING, FAILED, NO_TARGET, OPEN, RUNNING, UavView, legal_actions, remaining_requirement
+
+_INTENT_KINDS = ("prelock", "base", "commit", "rollback")
+
+
+class Belief:
+    def __init__(self, instance: Instance, uav: int, config: SimConfig):
+        self.inst, self.uav, self.cfg = instance, uav, config
+        n = instance.n
+        self.latest: list[UavBroadcast | None] = [None] * n
+        """Each UAV's latest intention broadcast (prelock, base, commit or rollback)."""
+        self.last_seq = np.zeros(n, dtype=np.int64)
+        """Highest sequence number heard from each UAV (any kind)."""
+        self.heard = np.zeros(n, dtype=bool)
+        self.world: WorldState | None = None
+
+    # ---------------------------------------------------------------- updates
+    def hear(self, msg: UavBroadcast) -> None:
+        """Take in a broadcast (the codec has checked it). Raises ``MessageRejected`` for a
+        duplicate or out-of-order one, which changes nothing."""
+        w = msg.uav
+        if msg.seq == self.last_seq[w]:
+            raise MessageRejected("duplicate", f"uav_{w} seq {msg.seq} already heard")
+        if msg.seq < self.last_seq[w]:
+            raise MessageRejected("reordered", f"uav_{w} seq {msg.seq} after seq {self.last_seq[w]}")
+        self.last_seq[w] = msg.seq
+        self.heard[w] = True
+        if msg.kind in _INTENT_KINDS:
+            self.latest[w] = msg
+
+    def sense(self, state: WorldState) -> None:
+        """Take in a world state (checked by the codec). Older ones than the current are
+        refused: sensing never goes back in time."""
+        if self.world is not None and state.seq <= self.world.seq:
+            reason = "duplicate" if state.seq == self.world.seq else "reordered"
+            raise MessageRejected(reason, f"world seq {state.seq} after seq {self.world.seq}")
+        if state.phase != "discovery":
+            self.world = state
+
+    def has_heard(self, applied: list[int]) -> bool:
+        """True when every broadcast the world has applied has been heard here."""
+        return bool(np.all(self.last_seq >= np.asarray(applied, dtype=np.int64)))
+
+    # ---------------------------------------------------------------- derived knowledge
+    def live_prelock(self, w: int) -> int:
+        """The task UAV w holds a live pre-lock on, or NO_TARGET."""
+        ws, msg = self.world, self.latest[w]
+        if ws is None or msg is None or msg.kind != "prelock" or ws.uav_state[w] == FAILED:
+            return NO_TARGET
+        j = msg.target
+        if ws.task_status[j] == OPEN and ws.task_runs[j] == msg.task_runs:
+            return j
+        return NO_TARGET
+
+    def target(self, w: int) -> int:
+        ws, msg = self.world, self.latest[w]
+        if ws is None or msg is None or ws.uav_state[w] == FAILED:
+            return NO_TARGET
+        if msg.kind == "prelock":
+            j = msg.target
+            if ws.task_status[j] == OPEN and ws.task_runs[j] == msg.task_runs:
+                return j
+            joined_runs = msg.task_runs + 1
+        elif msg.kind == "commit":
+            j, joined_runs = msg.target, msg.task_runs
+        else:
+            return NO_TARGET
+        if ws.task_status[j] == RUNNING and ws.task_runs[j] == joined_runs and ws.uav_state[w] == EXECUTING:
+            return j
+        return NO_TARGET
+
+    def task_remaining(self) -> np.ndarray:
+        """(p, d) an open task's requirement minus the skills of the live pre-locks, floored
+        at 0; 0 for tasks not open (the rule of ``Simulator.task_remaining``)."""
+        inst = self.inst
+        supply = np.zeros((inst.p, inst.d), dtype=np.int64)
+        for w in range(inst.n):
+            j = self.live_prelock(w)
+            if j != NO_TARGET:
+                supply[j] += inst.uav_skills[w]
+        return remaining_requirement(inst.task_req, supply, np.asarray(self.world.task_status))
+
+    def view(self) -> UavView:
+        """This UAV's view now, in the core's terms (``UavView``)."""
+        ws = self.world
+        if ws is None:
+            raise RuntimeError("no world state received yet")
+        inst = self.inst
+        status = np.asarray(ws.task_status, dtype=np.int64)
+        remaining = self.task_remaining()
+        return UavView(
+            instance=inst, t=ws.t, uav=self.uav,
+            mask=legal_actions(status, remaining, inst.uav_skills[self.uav], self.cfg.plan_mode),
+            uav_pos=np.asarray(ws.uav_pos, dtype=np.float64).reshape(inst.n, inst.dim),
+            uav_state=np.asarray(ws.uav_state, dtype=np.int64),
+            uav_target=np.array([self.target(w) for w in range(inst.n)], dtype=np.int64),
+            uav_rem_exec=np.asarray(ws.uav_rem_exec, dtype=np.float64),
+            uav_rem_flight=np.asarray(ws.uav_rem_flight, dtype=np.float64),
+            uav_waiting=np.asarray(ws.uav_waiting, dtype=np.float64),
+            task_status=status, task_remaining=remaining,
+            task_rem_exec=np.asarray(ws.task_rem_exec, dtype=np.float64),
+            t_hist=float(ws.t_hist),
+        )

@@ -1,0 +1,243 @@
+"""One UAV's logic, independent of the middleware (``hetuav_ros.transport.base``).
+
+It knows only what it received (``Belief``): the world's sensed states and the other UAVs'
+broadcasts. It holds its own planner (with the policy: its own LSTM state and observation
+window, inside the planner) and its own CCT countdown, and it broadcasts on the ONE shared
+topic: ``hello`` during discovery; ``prelock`` (target, the task's remaining requirement
+after its own contribution, countdown deadline) or ``base`` when it is free and has a
+ticket; ``commit`` when its coalition starts with it; ``rollback`` when its countdown
+expires first. Its sequence number grows by one per broadcast.
+
+CCT countdown: on a pre-lock of task j at time t the UAV computes tau with the core's
+``cct_countdown`` (Equation 5) from its own position and the mean gathering time it was
+told, and keeps the deadline t + tau on the simulation clock. The countdown is void once
+task j has started (the task's start count moved: it joined, or it was no longer needed)
+or stopped being open; it expires when a world state stamped at or after the deadline
+still shows j open and not started: the UAV then broadcasts ``rollback`` and is free again.
+The world simulator applies the same rule to its ground truth and checks that the two
+agree (docs/ROS.md, "CCT").
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..core.config import SimConfig
+from ..core.instance_io import instance_digest
+from ..core.messages import Codec, Decider, MessageRejected, MessageStats, UavBroadcast, WorldState, mission_digest
+from ..core.model import Instance
+from ..core.simulator import cct_countdown
+from ..core.view import EXECUTING, FAILED, OPEN, RUNNING
+from ..planners.base import OnlinePlanner
+from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
+from .belief import Belief
+
+
+@dataclass
+class Countdown:
+    task: int
+    task_runs: int
+    """The task's start count when the pre-lock was taken."""
+    deadline: float | None
+    """None with CCT off: the pre-lock never expires."""
+
+
+class UavAgent:
+    """UAV ``uav`` of one mission. Drive it with ``tick()`` (and the transport's
+    ``spin_once``) until ``finished``."""
+
+    def __init__(self, transport: Transport, instance: Instance, uav: int, planner: OnlinePlanner, *, run: str,
+                 seed: int = 0, config: SimConfig | None = None, logger: logging.Logger | None = None,
+                 recorder: Any = None, hello_period: float = 1.0, barrier_timeout: float = 3.0,
+                 world_timeout: float = 30.0, world_lost_grace: float = 5.0):
+        if not 0 <= uav < instance.n:
+            raise ValueError(f"uav = {uav}: this instance has UAVs 0..{instance.n - 1}")
+        if planner.kind != "online":
+            raise ValueError(f"planner {planner.name!r} is {planner.kind}: a UAV node needs an online planner")
+        self.tr, self.inst, self.uav, self.planner, self.run = transport, instance, uav, planner, run
+        self.cfg = config or SimConfig()
+        self.log = logger or logging.getLogger(f"hetuav.uav_{uav}")
+        self.recorder = recorder
+        self.hello_period, self.barrier_timeout, self.world_timeout = hello_period, barrier_timeout, world_timeout
+        self.world_lost_grace = world_lost_grace
+        self.world_lost_wall: float | None = None
+        self.codec = Codec(run, instance.n, instance.p, instance.d, instance.dim)
+        self.digest = mission_digest(instance_digest(instance), self.cfg.to_dict())
+        self.belief = Belief(instance, uav, self.cfg)
+        self.msgs = MessageStats(self.log)
+        self.seq = 0
+        self.world_seq = 0
+        self.world_seen = False
+        self.running = False
+        self.finished = False
+        self.outcome = ""
+        self.answered = 0                     # highest ticket answered
+        self.request: Decider | None = None   # a ticket waiting for the barrier
+        self.request_wall = 0.0
+        self.free_wall = 0.0
+        self.countdown: Countdown | None = None
+        self.decisions = self.rollbacks = self.commits = self.barrier_timeouts = self.own_illegal = 0
+        self.last_hello = -1e9
+        self.last_world_wall = transport.wall_time()
+        planner.reset(instance, int(seed))
+        transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
+        transport.subscribe(TOPIC_WORLD, self.on_world)
+        transport.watch_alive("world", self.on_world_alive)
+        transport.declare_alive(f"uav_{uav}")
+
+    # ================================================================== inputs
+    def on_broadcast(self, data: bytes) -> None:
+        try:
+            msg = self.codec.decode_broadcast(data)
+            if msg.uav == self.uav:
+                if msg.seq <= self.seq:
+                    return  # its own echo
+                raise MessageRejected("inconsistent", f"a broadcast under this UAV's own id (seq {msg.seq})")
+            self.belief.hear(msg)
+        except MessageRejected as e:
+            self.msgs.reject(e, TOPIC_BROADCAST)
+            return
+        self.msgs.accept(msg.kind)
+        if self.request is not None:
+            self._try_decide()
+
+    def on_world(self, data: bytes) -> None:
+        try:
+            msg = self.codec.decode_world(data)
+            if msg.seq <= self.world_seq:
+                raise MessageRejected("duplicate" if msg.seq == self.world_seq else "reordered",
+                                      f"world seq {msg.seq} after seq {self.world_seq}")
+            if msg.digest != self.digest:
+                raise MessageRejected("inconsistent", f"world mission digest {msg.digest}, this UAV's {self.digest}")
+            self.belief.sense(msg)
+        except MessageRejected as e:
+            self.msgs.reject(e, TOPIC_WORLD)
+            return
+        self.msgs.accept("world")
+        self.world_seq = msg.seq
+        if not self.world_seen:
+            self.last_hello = -1e9  # say hello again at once: now it can say it sees the world
+        self.world_seen = True
+        self.last_world_wall = self.tr.wall_time()
+        if msg.phase == "discovery":
+            return
+        self.running = True
+        if msg.phase == "done":
+            self.finished = True
+            self.outcome = msg.outcome
+            return
+        self._sense(msg)
+
+    def on_world_alive(self, name: str, alive: bool) -> None:
+        # Lost liveliness alone can be a moment of CPU starvation: stop only if the world
+        # also stays silent for world_lost_grace seconds (tick()).
+        self.world_lost_wall = None if alive else self.tr.wall_time()
+
+    # ================================================================== behaviour
+    def _sense(self, ws: WorldState) -> None:
+        me = self.uav
+        if ws.uav_state[me] == FAILED:
+            self.countdown = None
+            self.request = None
+            return
+        cd = self.countdown
+        if cd is not None:
+            j = cd.task
+            runs, status = ws.task_runs[j], ws.task_status[j]
+            if runs == cd.task_runs + 1 and status == RUNNING and ws.uav_state[me] == EXECUTING:
+                self.countdown = None
+                self._broadcast(kind="commit", t=ws.t, target=j, task_runs=runs)
+                self.commits += 1
+            elif runs != cd.task_runs or status != OPEN:
+                self.countdown = None  # started without it, or no longer open: void
+            elif cd.deadline is not None and ws.t >= cd.deadline:
+                self.countdown = None
+                self.rollbacks += 1
+                self._broadcast(kind="rollback", t=cd.deadline, target=j, task_runs=runs)
+                if self.recorder is not None:
+                    self.recorder.log_rollback(cd.deadline, j)
+        mine = [d for d in ws.deciders if d.uav == me]
+        if mine and mine[0].ticket > self.answered:
+            if self.request is None or self.request.ticket != mine[0].ticket:
+                self.request = mine[0]
+                self.request_wall = self.free_wall = self.tr.wall_time()
+            self._try_decide()
+        elif self.request is not None and not mine:
+            self.request = None  # withdrawn (e.g. the world failed this UAV's task)
+
+    def _try_decide(self) -> None:
+        req, ws = self.request, self.belief.world
+        if req is None or ws is None:
+            return
+        if req.sync and not self.belief.has_heard(ws.applied):
+            if self.tr.wall_time() - self.request_wall < self.barrier_timeout:
+                return  # some broadcast the world acted on has not arrived yet
+            self.barrier_timeouts += 1
+            missing = [f"uav_{w}" for w in np.flatnonzero(self.belief.last_seq < np.asarray(ws.applied))]
+            self.log.warning("deciding without having heard %s (barrier timeout)", ", ".join(missing))
+        self.request = None
+        self.answered = req.ticket
+        view = self.belief.view()
+        action = self.planner.decide(view)
+        if not isinstance(action, (int, np.integer)) or not 0 <= action < view.mask.shape[0] or not view.mask[action]:
+            self.own_illegal += 1
+            self.log.error("planner %s returned %r, not legal here: taking the first legal action",
+                           self.planner.name, action)
+            action = int(np.flatnonzero(view.mask)[0])
+        action = int(action)
+        self.decisions += 1
+        if action == 0:
+            self.countdown = None
+            self._broadcast(kind="base", t=view.t, ticket=req.ticket, free_wall=self.free_wall)
+        else:
+            j = action - 1
+            deadline = None
+            if self.cfg.cct:
+                deadline = view.t + cct_countdown(self.cfg, self.inst, self.uav, j, view.pos, view.t_hist)
+            remaining = np.maximum(view.task_remaining[j] - view.skills, 0)
+            runs = ws.task_runs[j]
+            self.countdown = Countdown(j, runs, deadline)
+            self._broadcast(kind="prelock", t=view.t, target=j, remaining=remaining.tolist(), deadline=deadline,
+                            task_runs=runs, ticket=req.ticket, free_wall=self.free_wall)
+        if self.recorder is not None:
+            self.recorder.log_decision(view.t, action, mask=view.mask)
+
+    def _broadcast(self, **fields: Any) -> None:
+        self.seq += 1
+        msg = UavBroadcast(run=self.run, uav=self.uav, seq=self.seq, **fields)
+        self.belief.hear(msg)
+        self.tr.publish(TOPIC_BROADCAST, self.codec.encode(msg))
+
+    # ================================================================== the crank
+    def tick(self) -> None:
+        """Call every few tens of ms: hellos during discovery, barrier timeouts, world watchdog."""
+        if self.finished:
+            return
+        now = self.tr.wall_time()
+        if not self.running:
+            if now - self.last_hello >= self.hello_period:
+                self.last_hello = now
+                peers = [int(w) for w in np.flatnonzero(self.belief.heard) if w != self.uav]
+                self._broadcast(kind="hello", peers=peers,
+                                world_seen=self.world_seen, digest=self.digest)
+        elif self.request is not None:
+            self._try_decide()
+        lost = self.world_lost_wall
+        if lost is not None and self.world_seen and min(now - lost, now - self.last_world_wall) > self.world_lost_grace:
+            self.log.error("the world simulator is gone (liveliness lost, silent for %.0f s): stopping",
+                           now - self.last_world_wall)
+            self.finished = True
+            self.outcome = "world lost"
+        elif self.world_seen and now - self.last_world_wall > self.world_timeout:
+            self.log.error("no world state for %.0f s: stopping", now - self.last_world_wall)
+            self.finished = True
+            self.outcome = "world silent"
+
+    def stats(self) -> dict[str, Any]:
+        return {"uav": self.uav, "decisions": self.decisions, "rollbacks": self.rollbacks, "commits": self.commits,
+                "barrier_timeouts": self.barrier_timeouts, "own_illegal": self.own_illegal,
+                "messages": self.msgs.to_dict()}

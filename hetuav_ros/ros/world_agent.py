@@ -1,0 +1,513 @@
+"""The world simulator's logic, independent of the middleware (``hetuav_ros.transport.base``).
+
+It runs THE core simulator (``hetuav_ros.core.simulator``), with the decisions taken by the
+UAV agents and received as broadcasts; it publishes what sensors see (``WorldState``) and
+the simulation clock, notices dead UAVs (liveliness) and fails them in the simulator, and
+at the end returns the schedule and the deployment statistics. It decides nothing for a
+UAV and never tells one about another's intentions.
+
+Protocol (docs/ROS.md has the diagrams):
+
+- Discovery: the world publishes ``discovery`` states; every UAV says ``hello`` with the
+  peers it hears and its mission digest. The mission starts when every UAV is alive
+  (liveliness), hears every other UAV and has the same digest. If that has not happened
+  after ``discovery_timeout``, it starts with the largest group found that hears itself
+  completely, and the others are failed at t = 0 (reported as ``not_discovered``).
+- Whenever the simulator has UAVs that must decide (``pending``, in its seeded order), the
+  world gives each a ticket and lists it in ``deciders``. A UAV answers its ticket with a
+  ``prelock`` or ``base`` broadcast. The world applies answers in the simulator's order;
+  an answer that is no longer legal is refused (``rejected``) and the UAV gets a new ticket.
+- ``applied`` tells, per UAV, the last broadcast the world acted on; a decider with
+  ``sync`` waits until it has heard all of them, so its view is the simulator's.
+- Lockstep: one decider at a time, always with ``sync``, and before it a UAV whose
+  countdown the simulator expired must have broadcast its rollback: the run reproduces
+  ``run_episode`` exactly. Free-running: the clock runs at ``time_scale`` simulation units
+  per wall second between instants; at an instant all deciders are listed at once and
+  decide concurrently on what they know (a refused answer is retaken with ``sync``).
+- CCT: each UAV times its own countdown (Equation 5 with the core's ``cct_countdown``)
+  and sends the deadline with its pre-lock; the world checks it against the simulator's
+  and counts agreements (``cct``) — they must all agree.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..core.config import Perturbation, SimConfig
+from ..core.instance_io import instance_digest
+from ..core.messages import (Codec, Decider, MessageRejected, MessageStats, Rejection, UavBroadcast, WorldState,
+                             mission_digest)
+from ..core.model import Instance
+from ..core.schedule import Schedule
+from ..core.simulator import Simulator, cct_countdown
+from ..core.view import FAILED, RUNNING
+from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
+
+LOCKSTEP, FREE = "lockstep", "free"
+
+
+@dataclass
+class DeploymentStats:
+    """What the deployment measured, beyond the schedule's metrics (``to_dict`` for metrics.json)."""
+
+    discovery_s: float | None = None
+    """Wall seconds from the world's start to every UAV discovered (full mesh)."""
+    wall_s: float | None = None
+    """Wall seconds from the mission start to its end."""
+    decisions: int = 0
+    rejected_decisions: int = 0
+    free_to_received_s: list[float] = field(default_factory=list)
+    """Per decision: the UAV learnt it was free -> the world received its answer (wall s)."""
+    free_to_received_t: list[float] = field(default_factory=list)
+    """The simulation time of each of those decisions (t = 0: the whole fleet at once)."""
+    ticket_round_trip_s: list[float] = field(default_factory=list)
+    """Per decision: the world issued the ticket -> received its answer (wall s)."""
+    cct_agree: int = 0
+    cct_mismatch: int = 0
+    rollbacks_heard: int = 0
+    rollbacks_missing: int = 0
+    rollbacks_unexpected: int = 0
+    commits_heard: int = 0
+    failures_noticed: dict[int, dict[str, float]] = field(default_factory=dict)
+    """uav -> {"t": simulation time failed, "wall": wall time noticed}."""
+    unresponsive: list[int] = field(default_factory=list)
+    not_discovered: list[int] = field(default_factory=list)
+    liveliness_flaps: list[float] = field(default_factory=list)
+    """Seconds a UAV's liveliness was lost before it came back (a starved, not a dead, process)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        def pct(xs: list[float], q: float) -> float | None:
+            return float(np.percentile(xs, q)) if xs else None
+
+        lat, rtt = self.free_to_received_s, self.ticket_round_trip_s
+        later = [x for x, t in zip(lat, self.free_to_received_t) if t > 0]
+        return {
+            "discovery_s": self.discovery_s, "wall_s": self.wall_s, "decisions": self.decisions,
+            "rejected_decisions": self.rejected_decisions,
+            "latency_free_to_received_ms": {"n": len(lat), "median": _ms(pct(lat, 50)), "p99": _ms(pct(lat, 99)),
+                                            "max": _ms(max(lat) if lat else None),
+                                            "after_start": {"n": len(later), "median": _ms(pct(later, 50)),
+                                                            "p99": _ms(pct(later, 99))}},
+            "ticket_round_trip_ms": {"n": len(rtt), "median": _ms(pct(rtt, 50)), "p99": _ms(pct(rtt, 99))},
+            "cct": {"agree": self.cct_agree, "mismatch": self.cct_mismatch, "rollbacks_heard": self.rollbacks_heard,
+                    "rollbacks_missing": self.rollbacks_missing, "rollbacks_unexpected": self.rollbacks_unexpected},
+            "commits_heard": self.commits_heard,
+            "failures_noticed": {f"uav_{u}": v for u, v in sorted(self.failures_noticed.items())},
+            "unresponsive": [f"uav_{u}" for u in self.unresponsive],
+            "not_discovered": [f"uav_{u}" for u in self.not_discovered],
+            "liveliness_flaps": {"n": len(self.liveliness_flaps),
+                                 "max_s": max(self.liveliness_flaps) if self.liveliness_flaps else None},
+        }
+
+
+def _ms(x: float | None) -> float | None:
+    return None if x is None else round(1000.0 * x, 3)
+
+
+class WorldAgent:
+    """The world simulator of one mission. Drive it with ``tick()`` (and the transport's
+    ``spin_once``) until ``finished``; then ``schedule`` and ``stats`` hold the results."""
+
+    def __init__(self, transport: Transport, instance: Instance, *, run: str, seed: int = 0,
+                 config: SimConfig | None = None, perturbation: Perturbation | None = None,
+                 mode: str = LOCKSTEP, time_scale: float = 10.0, planner_info: dict[str, Any] | None = None,
+                 logger: logging.Logger | None = None, recorder: Any = None,
+                 discovery_timeout: float = 120.0, decision_timeout: float = 10.0, repeat_after: float = 1.0,
+                 clock_hz: float = 20.0, death_grace: float = 0.45,
+                 on_instant: Callable[[float], None] | None = None):
+        if mode not in (LOCKSTEP, FREE):
+            raise ValueError(f"mode = {mode!r}: expected {LOCKSTEP!r} or {FREE!r}")
+        if not (math.isfinite(time_scale) and time_scale > 0):
+            raise ValueError(f"time_scale = {time_scale!r}: expected a finite number > 0")
+        self.tr, self.inst, self.run, self.seed = transport, instance, run, int(seed)
+        self.cfg = config or SimConfig()
+        self.pert = perturbation or Perturbation()
+        self.mode, self.time_scale = mode, float(time_scale)
+        self.planner_info = dict(planner_info or {})
+        self.log = logger or logging.getLogger("hetuav.world")
+        self.recorder = recorder
+        self.discovery_timeout, self.decision_timeout = discovery_timeout, decision_timeout
+        self.repeat_after, self.clock_period = repeat_after, 1.0 / clock_hz
+        self.on_instant = on_instant
+        self.death_grace = death_grace
+        self.lost_since: dict[int, float] = {}  # liveliness lost, not yet taken as dead (grace)
+        n = instance.n
+        self.sim = Simulator(instance, self.cfg, self.pert, seed=self.seed)
+        self.digest = mission_digest(instance_digest(instance), self.cfg.to_dict())
+        self.codec = Codec(run, n, instance.p, instance.d, instance.dim)
+        self.msgs = MessageStats(self.log)
+        self.stats = DeploymentStats()
+        # discovery
+        self.phase = "discovery"
+        self.alive = np.zeros(n, dtype=bool)
+        self.hello_ok = np.zeros(n, dtype=bool)
+        self.ever_alive = np.zeros(n, dtype=bool)
+        self.hears: list[set[int]] = [set() for _ in range(n)]
+        # protocol state
+        self.seq = 0
+        self.last_seq = np.zeros(n, dtype=np.int64)      # highest seq heard per UAV
+        self.applied = np.zeros(n, dtype=np.int64)       # highest seq acted on per UAV
+        self.ticket_no = np.zeros(n, dtype=np.int64)
+        self.open_ticket: dict[int, tuple[int, bool, float]] = {}  # uav -> (ticket, sync, wall issued)
+        self.buffer: dict[int, UavBroadcast] = {}        # answers waiting for their turn (free mode)
+        self.rejections: list[Rejection] = []
+        self.expect_rollback: dict[int, tuple[int, float, float]] = {}  # uav -> (task, t, wall)
+        self.events_seen = 0
+        self.dead: set[int] = set()
+        self.finished = False
+        self.outcome = ""
+        self.schedule: Schedule | None = None
+        self.error: str | None = None
+        # timing
+        self.wall_start = transport.wall_time()
+        self.wall_mission = None
+        self.clock_t = 0.0                                # the published simulation time
+        self.anchor = (0.0, self.wall_start)              # free mode: (sim t, wall) the clock runs from
+        self.last_publish_wall = -math.inf
+        self.last_clock_wall = -math.inf
+        self.published_instant: tuple | None = None
+        transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
+        transport.declare_alive("world")
+        for u in range(n):
+            transport.watch_alive(f"uav_{u}", self.on_alive)
+
+    # ================================================================== inputs
+    def on_alive(self, name: str, alive: bool) -> None:
+        try:
+            u = int(name.rsplit("_", 1)[1])
+        except (IndexError, ValueError):
+            return
+        if not 0 <= u < self.inst.n:
+            return
+        if alive:
+            self.alive[u] = self.ever_alive[u] = True
+            since = self.lost_since.pop(u, None)
+            if since is not None:
+                gap = self.tr.wall_time() - since
+                self.stats.liveliness_flaps.append(round(gap, 3))
+                self.log.warning("uav_%d's liveliness came back after %.3f s (< grace %.2f s): still alive", u, gap,
+                                 self.death_grace)
+            return
+        self.alive[u] = False
+        if self.phase == "running" and u not in self.dead:
+            # Dead once the loss lasts death_grace: a process starved of CPU for a moment
+            # misses its lease but recovers; a killed one never does (tick() decides).
+            self.lost_since.setdefault(u, self.tr.wall_time())
+
+    def on_broadcast(self, data: bytes) -> None:
+        try:
+            msg = self.codec.decode_broadcast(data)
+            u = msg.uav
+            if msg.seq <= self.last_seq[u]:
+                raise MessageRejected("duplicate" if msg.seq == self.last_seq[u] else "reordered",
+                                      f"uav_{u} seq {msg.seq} after seq {self.last_seq[u]}")
+        except MessageRejected as e:
+            self.msgs.reject(e, TOPIC_BROADCAST)
+            return
+        self.last_seq[u] = msg.seq
+        self.msgs.accept(msg.kind)
+        if u in self.dead:
+            return
+        if msg.kind == "hello":
+            self._hello(msg)
+        elif self.phase != "running":
+            return
+        elif msg.kind in ("prelock", "base"):
+            self._answer(msg)
+        elif msg.kind == "rollback":
+            self._rollback_heard(msg)
+        elif msg.kind == "commit":
+            self.stats.commits_heard += 1
+        self._progress()
+
+    def _hello(self, msg: UavBroadcast) -> None:
+        u = msg.uav
+        if msg.digest != self.digest:
+            if self.hello_ok[u] or self.msgs.rejected["inconsistent"] < 5:
+                self.log.error("uav_%d has mission digest %s, the world %s: different instance or settings",
+                               u, msg.digest, self.digest)
+            self.hello_ok[u] = False
+            self.msgs.reject(MessageRejected("inconsistent", f"uav_{u}: mission digest {msg.digest}"), "hello")
+            return
+        self.hello_ok[u] = msg.world_seen
+        self.hears[u] = set(msg.peers)
+
+    def _answer(self, msg: UavBroadcast) -> None:
+        u = msg.uav
+        open_ = self.open_ticket.get(u)
+        if open_ is None or msg.ticket != open_[0]:
+            self.msgs.reject(MessageRejected("inconsistent", f"uav_{u} answered ticket {msg.ticket}, open: "
+                                                             f"{None if open_ is None else open_[0]}"), "decision")
+            return
+        now = self.tr.wall_time()
+        self.stats.ticket_round_trip_s.append(now - open_[2])
+        if msg.free_wall > 0:
+            self.stats.free_to_received_s.append(now - msg.free_wall)
+            self.stats.free_to_received_t.append(float(self.sim.t))
+        self.buffer[u] = msg
+
+    def _rollback_heard(self, msg: UavBroadcast) -> None:
+        u = msg.uav
+        exp = self.expect_rollback.pop(u, None)
+        if exp is None or exp[0] != msg.target:
+            self.stats.rollbacks_unexpected += 1
+            self.log.error("uav_%d broadcast a rollback of task %d at t=%.6f the simulator did not make (expected %s)",
+                           u, msg.target, msg.t, exp)
+        else:
+            self.stats.rollbacks_heard += 1
+            if abs(msg.t - exp[1]) > 1e-9 * max(1.0, abs(exp[1])):
+                self.stats.cct_mismatch += 1
+                self.log.error("uav_%d rolled back at t=%.9f, the simulator at t=%.9f", u, msg.t, exp[1])
+        self.applied[u] = max(self.applied[u], msg.seq)
+
+    def _uav_lost(self, u: int, why: str, progress: bool = True) -> None:
+        sim = self.sim
+        self.dead.add(u)
+        self.open_ticket.pop(u, None)
+        self.buffer.pop(u, None)
+        self.expect_rollback.pop(u, None)
+        if sim.done or sim.state[u] == FAILED:
+            return
+        sim.fail_now(u)
+        self.stats.failures_noticed[u] = {"t": float(sim.t), "wall": self.tr.wall_time()}
+        self.log.warning("uav_%d lost (%s): failed at t=%.3f", u, why, sim.t)
+        if self.recorder is not None:
+            self.recorder.log_event(float(sim.t), "uav_lost", uav=u, text=f"uav_{u} lost ({why})")
+        if progress:
+            self._progress()
+
+    # ================================================================== the crank
+    def tick(self) -> None:
+        """Call often (every few ms): discovery, clock pacing, repeats and timeouts."""
+        if self.finished:
+            return
+        now = self.tr.wall_time()
+        if self.phase == "discovery":
+            group = self._mesh()
+            if len(group) == self.inst.n:
+                self._start(now)
+            elif now - self.wall_start > self.discovery_timeout:
+                missing = [u for u in range(self.inst.n) if u not in group]
+                names = ", ".join(f"uav_{u}" for u in missing[:10]) + (" ..." if len(missing) > 10 else "")
+                if not group:
+                    self._abort(f"discovery: no UAV ready after {self.discovery_timeout:.0f} s")
+                    return
+                self.log.error("discovery: %d UAV(s) not ready after %.0f s (%s): starting without them, "
+                               "failed at t=0", len(missing), self.discovery_timeout, names)
+                self.stats.not_discovered = missing
+                self._start(now, missing)
+            elif now - self.last_publish_wall >= 0.5:
+                self._publish_state(now, [])
+            return
+        for u, since in list(self.lost_since.items()):
+            if now - since >= self.death_grace:
+                del self.lost_since[u]
+                self._uav_lost(u, "liveliness lost")
+        if self.mode == FREE:
+            self._pace(now)
+        self._progress()
+        self._timeouts(now)
+
+    def _mesh(self) -> set[int]:
+        """The largest group found (greedily) of ready UAVs that all hear one another."""
+        group = {u for u in range(self.inst.n) if self.alive[u] and self.hello_ok[u]}
+        while group:
+            missing = {u: len(group - {u} - self.hears[u]) for u in group}
+            worst = max(missing, key=lambda u: (missing[u], u))
+            if missing[worst] == 0:
+                return group
+            group.discard(worst)
+        return group
+
+    def _start(self, now: float, missing: list[int] = ()) -> None:
+        self.phase = "running"
+        self.stats.discovery_s = now - self.wall_start
+        self.wall_mission = now
+        self.anchor = (0.0, now)
+        self.log.info("all %d UAVs discovered in %.2f s: mission starts (%s)", self.inst.n,
+                      self.stats.discovery_s, self.mode)
+        if self.recorder is not None:
+            self.recorder.log_instance(self.inst)
+        for u in missing:
+            self._uav_lost(u, "not discovered", progress=False)
+        self._progress()
+
+    def _pace(self, now: float) -> None:
+        """Free mode: move the published clock towards the simulator's time at time_scale."""
+        t0, w0 = self.anchor
+        target = min(self.sim.t, t0 + self.time_scale * (now - w0))
+        reached = target >= self.sim.t  # an instant: publish at once, the deciders wait for it
+        if target > self.clock_t and (reached or now - self.last_clock_wall >= self.clock_period):
+            self.clock_t = target
+            self.tr.publish_clock(target)
+            self.last_clock_wall = now
+
+    def _progress(self) -> None:
+        """Advance the protocol as far as the answers received allow."""
+        if self.phase != "running" or self.finished:
+            return
+        sim = self.sim
+        while True:
+            self._take_events()
+            if sim.done:
+                self._finish()
+                return
+            now = self.tr.wall_time()
+            if self.mode == FREE and self.clock_t < sim.t:
+                return  # the clock has not reached the next instant yet
+            if self.clock_t < sim.t:
+                self.clock_t = sim.t
+                self.tr.publish_clock(sim.t)
+            for u in [u for u in self.expect_rollback if sim.state[u] == FAILED]:
+                del self.expect_rollback[u]  # failed at the instant of its rollback: it says nothing
+            waiting_rollbacks = self.mode == LOCKSTEP and bool(self.expect_rollback)
+            if waiting_rollbacks:
+                self._publish_if_new(now, [])
+                return
+            pending = sim.pending
+            wanted = pending[:1] if self.mode == LOCKSTEP else pending
+            for u in wanted:
+                if u not in self.open_ticket and u not in self.buffer:
+                    self._issue(u, sync=self.mode == LOCKSTEP, now=now)
+            head = sim.deciding
+            if head is not None and head in self.buffer:
+                self._apply(head, self.buffer.pop(head), now)
+                continue  # the simulator moved: look again
+            self._publish_if_new(now, wanted)
+            return
+
+    def _issue(self, u: int, sync: bool, now: float) -> None:
+        self.ticket_no[u] += 1
+        self.open_ticket[u] = (int(self.ticket_no[u]), sync, now)
+
+    def _apply(self, u: int, msg: UavBroadcast, now: float) -> None:
+        sim, inst = self.sim, self.inst
+        action = 0 if msg.kind == "base" else msg.target + 1
+        if not sim.mask(u)[action]:
+            self.stats.rejected_decisions += 1
+            why = "base not legal: a task needs it" if action == 0 else f"task {msg.target} not legal now"
+            self.rejections.append(Rejection(uav=u, ticket=msg.ticket, reason=why))
+            self.log.info("refused uav_%d's answer (%s) at t=%.4f: retake with sync", u, why, sim.t)
+            self.open_ticket.pop(u, None)
+            self._issue(u, sync=True, now=now)
+            self.published_instant = None  # the refusal must go out
+            return
+        if msg.kind == "prelock" and self.cfg.cct:
+            j = msg.target
+            expected = sim.t + cct_countdown(self.cfg, inst, u, j, sim.positions()[u], sim.t_hist)
+            if msg.deadline is not None and abs(msg.deadline - expected) <= 1e-9 * max(1.0, abs(expected)):
+                self.stats.cct_agree += 1
+            else:
+                self.stats.cct_mismatch += 1
+                self.log.error("uav_%d's countdown deadline %s for task %d differs from the simulator's %.9f",
+                               u, msg.deadline, j, expected)
+        self.open_ticket.pop(u, None)
+        self.applied[u] = max(self.applied[u], msg.seq)
+        self.stats.decisions += 1
+        t_before = sim.t
+        sim.act(action)
+        if self.recorder is not None:
+            self.recorder.log_world_from_simulator(sim)
+        if sim.t > t_before:
+            self.anchor = (t_before, now)  # free mode: the clock runs on from this instant
+            if self.on_instant is not None:
+                self.on_instant(sim.t)
+
+    def _take_events(self) -> None:
+        """Look at what the simulator did since last time (rollbacks to expect, for the recording)."""
+        events = self.sim.events
+        for e in events[self.events_seen:]:
+            if e.kind == "rollback" and e.uav not in self.dead and self.sim.state[e.uav] != FAILED:
+                self.expect_rollback[e.uav] = (int(e.task), float(e.t), self.tr.wall_time())
+                self.open_ticket.pop(e.uav, None)
+                self.buffer.pop(e.uav, None)
+            if self.recorder is not None:
+                self.recorder.log_event(e.t, e.kind, e.uav, e.task)
+        self.events_seen = len(events)
+
+    def _timeouts(self, now: float) -> None:
+        for u, (ticket, sync, issued) in list(self.open_ticket.items()):
+            if now - issued > self.decision_timeout:
+                self.log.error("uav_%d has not answered ticket %d for %.1f s: taken as failed", u, ticket,
+                               now - issued)
+                self.stats.unresponsive.append(u)
+                self._uav_lost(u, "unresponsive")
+                return
+        for u, (j, t, since) in list(self.expect_rollback.items()):
+            if now - since > self.decision_timeout:
+                self.stats.rollbacks_missing += 1
+                self.log.error("uav_%d has not broadcast its rollback of task %d (t=%.4f) for %.1f s",
+                               u, j, t, now - since)
+                del self.expect_rollback[u]
+                self._progress()
+                return
+        if now - self.last_publish_wall > self.repeat_after:
+            self._publish_state(now, self._listed())  # in case a state was lost
+
+    def _listed(self) -> tuple[int, ...]:
+        return tuple(u for u in self.sim.pending if u in self.open_ticket)
+
+    # ================================================================== output
+    def _publish_if_new(self, now: float, deciders) -> None:
+        key = (self.sim.t, self.sim.decisions, tuple(sorted(self.open_ticket.items())), len(self.rejections),
+               tuple(sorted(self.expect_rollback)))
+        if key != self.published_instant:
+            self.published_instant = key
+            self._publish_state(now, deciders)
+
+    def _publish_state(self, now: float, deciders) -> None:
+        sim, self.seq = self.sim, self.seq + 1
+        if self.phase == "discovery" and not self.finished:
+            msg = WorldState(run=self.run, seq=self.seq, phase="discovery", t=0.0, digest=self.digest)
+        else:
+            v = sim.view(0)
+            runs = [len(sim.runs[j]) + int(sim.task_status[j] == RUNNING) for j in range(self.inst.p)]
+            msg = WorldState(
+                run=self.run, seq=self.seq, phase="done" if self.finished else "running", t=float(sim.t),
+                digest=self.digest, uav_pos=v.uav_pos.tolist(), uav_state=v.uav_state.tolist(),
+                uav_rem_exec=v.uav_rem_exec.tolist(), uav_rem_flight=v.uav_rem_flight.tolist(),
+                uav_waiting=v.uav_waiting.tolist(), task_status=v.task_status.tolist(),
+                task_rem_exec=v.task_rem_exec.tolist(), task_runs=runs, t_hist=float(v.t_hist),
+                deciders=[Decider(uav=u, ticket=self.open_ticket[u][0], sync=self.open_ticket[u][1])
+                          for u in deciders if u in self.open_ticket],
+                applied=self.applied.tolist(), rejected=self.rejections[-32:], outcome=self.outcome)
+        self.tr.publish(TOPIC_WORLD, self.codec.encode(msg))
+        self.last_publish_wall = now
+
+    def _finish(self) -> None:
+        sim = self.sim
+        now = self.tr.wall_time()
+        self.stats.wall_s = now - (self.wall_mission or now)
+        info = {**self.planner_info, "seed": self.seed,
+                "deployment": {"mode": self.mode, "time_scale": self.time_scale if self.mode == FREE else None}}
+        self.schedule = sim.schedule(planner=info)
+        if sim.timeout:
+            self.outcome = "timeout"
+        elif sim.deadlock:
+            self.outcome = "deadlock"
+        else:
+            self.outcome = "success"
+        self.finished = True
+        self.clock_t = float(sim.t)
+        self.tr.publish_clock(self.clock_t)
+        self._publish_state(now, [])
+        if self.recorder is not None:
+            self.recorder.log_metrics(self.schedule.metrics)
+        self.log.info("mission over at t=%.3f: %s, %d decisions, %.2f s wall", sim.t, self.outcome,
+                      sim.decisions, self.stats.wall_s)
+
+    def _abort(self, why: str) -> None:
+        self.error = why
+        self.outcome = "aborted"
+        self.finished = True
+        self.log.error("mission aborted: %s", why)
+        self._publish_state(self.tr.wall_time(), [])
+
+    def announce_end(self) -> None:
+        """Publish the final state again (late or slow receivers); call a few times at the end."""
+        self._publish_state(self.tr.wall_time(), [])

@@ -1,0 +1,12 @@
+"""Transports: how the swarm's agents exchange encoded messages, learn of peers' deaths and
+share the simulation clock.
+
+``base.Transport`` is the seam the agents (``hetuav_ros.ros.uav_agent``,
+``hetuav_ros.ros.world_agent``) are written against; ``base.InProcessBus`` implements it in
+memory (tests, one-process runs), ``ros2.RosTransport`` over ROS 2 / Fast DDS. A Zenoh
+transport implements the same class. ``dds`` sets up the loopback-only DDS environment.
+"""
+
+from .base import TOPIC_BROADCAST, TOPIC_WORLD, InProcessBus, Transport
+
+__all__ = ["TOPIC_BROADCAST", "TOPIC_WORLD", "InProcessBus", "Transport"]

@@ -1,0 +1,164 @@
+"""The ROS 2 transport: the seam of ``base.Transport`` over rclpy and Fast DDS.
+
+Topics: ``/hetuav/broadcast`` and ``/hetuav/world`` carry ``std_msgs/String`` holding the
+codec's JSON (one schema per message type in ``msg_schemas/``); ``/clock``
+(``rosgraph_msgs/Clock``) carries the simulation time, which nodes follow with
+``use_sim_time``. Liveliness: every agent owns ``/hetuav/alive/<name>`` (a publisher that
+never publishes) with liveliness AUTOMATIC and a lease of ``LEASE_S``; watchers subscribe
+with the same lease and are told when the publisher's liveliness is lost, which Fast DDS
+notices within the lease after a process is killed. One topic per agent, because a
+liveliness event on a shared topic does not say whose publisher died.
+
+QoS: broadcasts and world states are reliable and volatile with a deep history (a burst
+of 50 hellos or decisions must not overwrite one another); the clock keeps the last one.
+Create nodes with ``make_node`` (lean: no parameter services, no rosout) and spin them
+with ``rclpy.experimental.EventsExecutor`` through ``spin_once`` (its ``spin()`` hangs
+on these wheels).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from .base import OnAlive, OnMessage, Transport
+
+TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world"}
+LEASE_S = 0.5
+"""Liveliness lease (s): a killed node is noticed after at most about this long."""
+
+MESSAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+ALIVE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE, liveliness=LivelinessPolicy.AUTOMATIC,
+                       liveliness_lease_duration=Duration(seconds=LEASE_S))
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def make_node(name: str, *, use_sim_time: bool = False, context: Any = None, node_class: type = Node,
+              **kwargs: Any) -> Node:
+    """A lean node: no parameter services, no /rosout (cheaper start-up and discovery)."""
+    overrides = list(kwargs.pop("parameter_overrides", []))
+    if use_sim_time:
+        overrides.append(Parameter("use_sim_time", Parameter.Type.BOOL, True))
+    return node_class(name, context=context, start_parameter_services=False, enable_rosout=False,
+                      parameter_overrides=overrides, **kwargs)
+
+
+def alive_topic(name: str) -> str:
+    return f"/hetuav/alive/{name}"
+
+
+class RosTransport(Transport):
+    """``Transport`` over one rclpy node. ``spin_once`` spins ``executor`` (which may be
+    shared by several nodes of one process; then spin it once per round, not per node)."""
+
+    def __init__(self, node: Node, executor: Any = None):
+        self.node = node
+        self.executor = executor
+        self._pubs: dict[str, Any] = {}
+        self._keep: list[Any] = []  # subscriptions and liveliness publishers live as long as the transport
+        self._clock_pub = None
+        self._closed = False
+
+    def _topic(self, topic: str) -> str:
+        try:
+            return TOPICS[topic]
+        except KeyError:
+            raise ValueError(f"unknown topic {topic!r}; known: {', '.join(TOPICS)}") from None
+
+    def publisher(self, topic: str):
+        pub = self._pubs.get(topic)
+        if pub is None:
+            pub = self._pubs[topic] = self.node.create_publisher(String, self._topic(topic), MESSAGE_QOS)
+        return pub
+
+    def publish(self, topic: str, payload: bytes) -> None:
+        self.publisher(topic).publish(String(data=payload.decode("utf-8")))
+
+    def subscribe(self, topic: str, on_message: OnMessage) -> None:
+        def callback(msg: String) -> None:
+            on_message(msg.data.encode("utf-8"))
+
+        self._keep.append(self.node.create_subscription(String, self._topic(topic), callback, MESSAGE_QOS))
+
+    def declare_alive(self, name: str) -> None:
+        self._keep.append(self.node.create_publisher(String, alive_topic(name), ALIVE_QOS,
+                                                     event_callbacks=PublisherEventCallbacks()))
+
+    def watch_alive(self, name: str, on_change: OnAlive) -> None:
+        # Alive = the publisher is matched and its liveliness has not been lost. Matching is
+        # what says "there" (Fast DDS reports liveliness only once a sample or assertion
+        # arrived, and never within one process); the liveliness event is what says "dead"
+        # within the lease (unmatching of a killed process takes the participant lease, ~20 s).
+        state = {"alive": False, "matched": 0, "lost": False}
+
+        def update() -> None:
+            alive = state["matched"] > 0 and not state["lost"]
+            if alive != state["alive"]:
+                state["alive"] = alive
+                on_change(name, alive)
+
+        def on_matched(info) -> None:
+            state["matched"] = info.current_count
+            update()
+
+        def on_liveliness(info) -> None:
+            state["lost"] = info.alive_count == 0 and info.not_alive_count > 0
+            update()
+
+        events = SubscriptionEventCallbacks(liveliness=on_liveliness, matched=on_matched)
+        self._keep.append(self.node.create_subscription(String, alive_topic(name), lambda msg: None, ALIVE_QOS,
+                                                        event_callbacks=events))
+
+    def publish_clock(self, t: float) -> None:
+        if self._clock_pub is None:
+            self._clock_pub = self.node.create_publisher(Clock, "/clock", CLOCK_QOS)
+        ns = int(round(float(t) * 1e9))
+        self._clock_pub.publish(Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+
+    def sim_time(self) -> float | None:
+        clock = self.node.get_clock()
+        ns = clock.now().nanoseconds
+        return ns / 1e9 if getattr(clock, "ros_time_is_active", False) else None
+
+    def spin_once(self, timeout: float) -> None:
+        if self.executor is not None:
+            self.executor.spin_once(timeout_sec=timeout)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for entity in self._keep + list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else []):
+            try:
+                entity.destroy()
+            except Exception:  # already gone with its node
+                pass
+        self._keep.clear()
+        self._pubs.clear()
+
+
+def new_executor(context: Any = None):
+    """The executor the notes recommend: EventsExecutor (driven by ``spin_once``)."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def init(args: list[str] | None = None, domain_id: int | None = None):
+    """``rclpy.init`` in a new context, confined to loopback first (``dds.confine_this_process``)."""
+    from .dds import confine_this_process
+
+    confine_this_process(domain_id)
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context)
+    return context

@@ -1,0 +1,244 @@
+#!/usr/bin/env python3
+"""Fly one decentralised mission: a world_sim process and one uav_node process per UAV (ROS 2).
+
+    .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --record out/swarm/S2.rrd
+    .venv/bin/python scripts/launch_swarm.py inst.json --planner greedy --time-mode free --time-scale 5
+    .venv/bin/python scripts/launch_swarm.py --scenario S1 --seed 3 --kill uav_3@5.0 --kill uav_5@9
+    .venv/bin/python scripts/launch_swarm.py --scenario S4 --seed 0 --kill-fraction 0.3
+
+DDS stays on loopback (config/fastdds_loopback.xml) on a ROS domain id of its own. Writes
+into --output (default out/swarm/<instance>/): instance.json, schedule.json (validated),
+metrics.json (metrics, verdict, deployment measurements), logs/ (one log per process) and,
+with --record, the merged Rerun recording. Prints the metrics table.
+
+Exit status: 0 the mission is complete (every task done, or failed as uncoverable after
+failures, and the schedule validates); 1 it is not (timeout, deadlock, open tasks, invalid
+schedule); 2 bad input; 3 the deployment failed (discovery, a crashed world simulator,
+the wall-clock --timeout); 130 interrupted. Every process started is stopped and the
+Fast DDS shared-memory files are cleaned in every case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import uuid
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hetuav_ros.cli import format_number, print_metrics, print_table  # noqa: E402
+from hetuav_ros.core.errors import HetuavError, InputError  # noqa: E402
+
+PROG = "launch_swarm"
+EXIT_OK, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_DEPLOYMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class Usage(Exception):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    p.add_argument("instance", nargs="?", metavar="INSTANCE", help="instance file (or --scenario)")
+    p.add_argument("--scenario", help="generate the instance of this scenario (S1..S4) instead")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (and instance seed with --scenario) (default 0)")
+    p.add_argument("--instance-seed", type=int, help="seed of the generated instance (default: --seed)")
+    p.add_argument("--planner", default="auto",
+                   help="online planner of every UAV: policy, greedy, or auto = policy when a shipped policy "
+                        "exists, else greedy (default auto)")
+    p.add_argument("--strategy", help="planner option 'strategy' (policy: greedy, sample, boltzmann)")
+    p.add_argument("--time-mode", choices=("lockstep", "free"), default="lockstep",
+                   help="lockstep: deterministic, reproduces 'hetuav simulate'; free: paced by wall time")
+    p.add_argument("--time-scale", type=float, default=10.0, metavar="X",
+                   help="free mode: simulation time units per wall second (default 10)")
+    p.add_argument("--no-cct", action="store_true", help="switch the Cascaded Commitment Timeout off")
+    p.add_argument("--failure-prob", type=float, default=0.0, metavar="P", help="drawn UAV failures, in [0, 1]")
+    p.add_argument("--param-variation", type=float, default=0.0, metavar="V", help="speed/duration variation")
+    p.add_argument("--dynamic-rate", type=float, default=0.0, metavar="R", help="share of tasks appearing late")
+    p.add_argument("--kill", action="append", default=[], metavar="UAV@T",
+                   help="SIGKILL that UAV's process at simulation time T, e.g. uav_3@5.0 (repeatable)")
+    p.add_argument("--kill-fraction", type=float, default=0.0, metavar="F",
+                   help="also SIGKILL round(F*n) random UAVs, at times uniform in --kill-window")
+    p.add_argument("--kill-window", default="2:15", metavar="A:B",
+                   help="simulation-time window of the --kill-fraction kills (default 2:15)")
+    p.add_argument("--kill-seed", type=int, help="seed of the random kills (default: --seed)")
+    p.add_argument("--record", metavar="RRD", help="write the mission's Rerun recording here (one file)")
+    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default out/swarm/<instance name>)")
+    p.add_argument("--domain-id", type=int, help="ROS domain id (default: a free-looking one in 101..199)")
+    p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the whole run, s (default 900)")
+    p.add_argument("--discovery-timeout", type=float, default=120.0, help="seconds to wait for every node")
+    p.add_argument("--death-grace", type=float, default=0.45, metavar="S",
+                   help="seconds a UAV's lost liveliness must last before it is failed (default 0.45; raise it on "
+                        "an overloaded machine, where a starved process can miss its 0.5 s lease)")
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    p.add_argument("--json", action="store_true", help="print metrics.json instead of the tables")
+    return p
+
+
+def choose_planner(args) -> tuple[str, dict]:
+    from hetuav_ros.planners import get_planner
+
+    options = {} if args.strategy is None else {"strategy": args.strategy}
+    name = args.planner
+    if name == "auto":
+        try:
+            get_planner("policy", **options)
+            name = "policy"
+        except (InputError, ImportError) as e:
+            if args.strategy is not None:
+                raise
+            print(f"[{PROG}] no usable policy ({e}); flying the greedy planner", file=sys.stderr)
+            name = "greedy"
+    planner = get_planner(name, **options)  # fails here, with one line, rather than in 50 processes
+    if planner.kind != "online":
+        raise Usage(f"--planner {name}: an offline planner cannot fly a decentralised swarm (use policy or greedy)")
+    return name, options
+
+
+def kill_plan(args, n: int):
+    import numpy as np
+
+    from hetuav_ros.ros.launch import Kill
+
+    kills = [Kill.parse(k, n) for k in args.kill]
+    if not 0 <= args.kill_fraction <= 1:
+        raise Usage(f"--kill-fraction = {args.kill_fraction}: expected a number in [0, 1]")
+    if args.kill_fraction > 0:
+        try:
+            a, b = (float(x) for x in args.kill_window.split(":"))
+            assert 0 <= a <= b
+        except (ValueError, AssertionError):
+            raise Usage(f"--kill-window = {args.kill_window!r}: expected A:B with 0 <= A <= B") from None
+        kill_seed = args.seed if args.kill_seed is None else args.kill_seed
+        rng = np.random.default_rng(np.random.SeedSequence([kill_seed, 5]))
+        taken = {k.uav for k in kills}
+        free = [u for u in range(n) if u not in taken]
+        count = min(len(free), int(round(args.kill_fraction * n)))
+        for u in rng.choice(free, size=count, replace=False):
+            kills.append(Kill(int(u), float(rng.uniform(a, b))))
+    if len({k.uav for k in kills}) != len(kills):
+        raise Usage("--kill names a UAV twice")
+    return sorted(kills, key=lambda k: k.t)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from hetuav_ros.core.config import Perturbation, SimConfig
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.core.instance_io import load_instance, save_instance
+    from hetuav_ros.ros.launch import Swarm
+
+    if (args.instance is None) == (args.scenario is None):
+        raise Usage("give an INSTANCE file or --scenario (e.g. --scenario S2 --seed 0), not both")
+    if not (args.time_scale > 0 and args.time_scale < float("inf")):
+        raise Usage(f"--time-scale = {args.time_scale}: expected a finite number > 0")
+    instance = load_instance(args.instance) if args.instance else generate_scenario(
+        args.scenario, args.seed if args.instance_seed is None else args.instance_seed)
+    pert = Perturbation(failure_prob=args.failure_prob, param_variation=args.param_variation,
+                        dynamic_rate=args.dynamic_rate)
+    sim = {} if not args.no_cct else {"cct": False}
+    SimConfig(**sim)
+    planner, options = choose_planner(args)
+    kills = kill_plan(args, instance.n)
+    record = Path(args.record).resolve() if args.record else None
+    if record is not None:
+        from hetuav_ros.viz.recording import _rerun
+
+        _rerun()  # rerun-sdk installed? (one clear line now, not 50 failing processes)
+    name = instance.name or (f"{args.scenario}-{args.seed:03d}" if args.scenario else Path(args.instance).stem)
+    out = Path(args.output) if args.output else ROOT / "out" / "swarm" / name
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("schedule.json", "metrics.json"):
+        (out / stale).unlink(missing_ok=True)
+    save_instance(instance, out / "instance.json")
+    run_id = uuid.uuid4().hex[:12]
+    recording_id = str(uuid.uuid4()) if record else ""
+    print(f"[{PROG}] {name}: {instance.n} UAV processes + world_sim, planner {planner}, {args.time_mode}"
+          + (f" x{args.time_scale:g}" if args.time_mode == "free" else "")
+          + (f", kills: {', '.join(f'uav_{k.uav}@{k.t:g}' for k in kills)}" if kills else ""), file=sys.stderr)
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGHUP, on_term)
+    with Swarm(out, out / "instance.json", instance.n, run_id=run_id, seed=args.seed, planner=planner,
+               planner_options=options, sim_config=sim, perturbation=pert.to_dict(), time_mode=args.time_mode,
+               time_scale=args.time_scale, kills=kills, record=str(record) if record else None,
+               recording_id=recording_id, domain_id=args.domain_id, log_level=args.log_level,
+               discovery_timeout=args.discovery_timeout, death_grace=args.death_grace) as swarm:
+        swarm.start()
+        try:
+            result = swarm.wait(args.timeout)
+        except TimeoutError as e:
+            print(f"{PROG}: error: {e}; logs in {out / 'logs'}", file=sys.stderr)
+            return EXIT_DEPLOYMENT
+    summary = result.summary
+    if summary is None or result.exit_code not in (0, 1):
+        why = (summary or {}).get("error") or f"world_sim exited {result.exit_code} without results"
+        print(f"{PROG}: error: {why}; see {out / 'logs/world_sim.log'}", file=sys.stderr)
+        return EXIT_DEPLOYMENT
+    summary["kills"] = result.kills
+    summary["processes"] = {"started_s": round(result.started_s, 3), "uav_exit_codes": {
+        f"uav_{u}": c for u, c in result.uav_exit_codes.items()}}
+    if record is not None:
+        from hetuav_ros.viz.recording import merge_recordings, verify_recording
+
+        parts = [p for p in (Path(swarm.part(r)) for r in ["world", *(f"uav_{u}" for u in range(instance.n))])
+                 if p.is_file()]
+        merge_recordings(parts, record)
+        info = verify_recording(record)
+        summary["recording"] = {"path": str(record), "size_bytes": info.get("size_bytes"),
+                                "events_by_kind": info.get("events_by_kind")}
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    if args.json:
+        print(json.dumps(summary, allow_nan=False))
+    else:
+        print_report(summary, out, record)
+    return EXIT_OK if summary["mission_complete"] else EXIT_INCOMPLETE
+
+
+def print_report(summary: dict, out: Path, record: Path | None) -> None:
+    print_metrics(summary["metrics"])
+    dep = summary["deployment"]
+    lat = dep["latency_free_to_received_ms"]
+    rows = [["discovery (all UAVs, full mesh)", f"{format_number(dep['discovery_s'])} s"],
+            ["mission wall time", f"{format_number(dep['wall_s'])} s"],
+            ["decisions (refused and retaken)", f"{dep['decisions']} ({dep['rejected_decisions']})"],
+            ["free -> world received, median / p99", f"{format_number(lat['median'])} / {format_number(lat['p99'])} ms"],
+            ["  the same after t = 0", f"{format_number(lat['after_start']['median'])} / {format_number(lat['after_start']['p99'])} ms"],
+            ["CCT deadlines agreeing / differing", f"{dep['cct']['agree']} / {dep['cct']['mismatch']}"],
+            ["messages dropped", str(summary["messages"]["rejected_total"])]]
+    for k in summary.get("kills", []):
+        noticed = dep["failures_noticed"].get(f"uav_{k['uav']}")
+        delay = f"noticed after {noticed['wall'] - k['wall']:.2f} s, failed at t={noticed['t']:.3f}" if noticed else \
+            "not noticed (mission over)"
+        rows.append([f"killed uav_{k['uav']} at t={k['t']:.3f}", delay])
+    print_table("deployment", ["what", "value"], rows)
+    tasks = summary["tasks"]
+    verdict = "COMPLETE" if summary["mission_complete"] else "INCOMPLETE"
+    print(f"mission {verdict}: {summary['outcome']}, {tasks['done']} tasks done, {tasks['uncoverable']} uncoverable, "
+          f"{tasks['open']} open; schedule {'valid' if summary['schedule_valid'] else 'INVALID'}")
+    print(f"wrote {out / 'schedule.json'}\nwrote {out / 'metrics.json'}")
+    if record is not None:
+        print(f"wrote {record}")
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except (Usage, InputError) as e:
+        sys.stderr.write(f"{PROG}: error: {e}\n")
+        sys.exit(EXIT_USAGE)
+    except HetuavError as e:
+        sys.stderr.write(f"{PROG}: error: {e}\n")
+        sys.exit(EXIT_DEPLOYMENT)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{PROG}: interrupted; every process stopped\n")
+        sys.exit(EXIT_INTERRUPTED)

@@ -1,0 +1,158 @@
+"""The message codec (hetuav_ros/core/messages.py) and its JSON Schemas (msg_schemas/)."""
+
+from __future__ import annotations
+
+import json
+import random
+from pathlib import Path
+
+import jsonschema
+import msgspec
+import pytest
+
+from hetuav_ros.core.messages import (BROADCAST_SCHEMA, REJECT_REASONS, WORLD_SCHEMA, Codec, Decider, MessageRejected,
+                                      MessageStats, Rejection, UavBroadcast, WorldState)
+
+SCHEMAS = Path(__file__).resolve().parents[1] / "msg_schemas"
+N, P, D, DIM = 4, 5, 3, 2
+codec = Codec("run-1", N, P, D, DIM)
+
+
+def prelock(**kw) -> UavBroadcast:
+    fields = dict(run="run-1", uav=1, seq=7, kind="prelock", t=2.5, target=3, remaining=[0, 1, 0], deadline=4.0,
+                  task_runs=0, ticket=2, free_wall=1.7e9)
+    fields.update(kw)
+    return UavBroadcast(**fields)
+
+
+def world(**kw) -> WorldState:
+    fields = dict(run="run-1", seq=3, phase="running", t=1.25, digest="abc",
+                  uav_pos=[[0.1, 0.2]] * N, uav_state=[0, 1, 2, 3], uav_rem_exec=[0.0, 0, 1.5, 0],
+                  uav_rem_flight=[0.3, 0, 0, 0], uav_waiting=[0, 0.2, 0, 0], task_status=[1, 1, 2, 3, 0],
+                  task_rem_exec=[0, 0, 1.5, 0, 0], task_runs=[0, 0, 1, 1, 0], t_hist=1.0,
+                  deciders=[Decider(uav=3, ticket=1)], applied=[0, 7, 2, 0], rejected=[Rejection(0, 1, "x")])
+    fields.update(kw)
+    return WorldState(**fields)
+
+
+def schema(name: str) -> dict:
+    return json.loads((SCHEMAS / f"{name}.schema.json").read_text())
+
+
+def _strip(x):
+    """A schema without its prose (descriptions, titles, ids), to compare structure."""
+    if isinstance(x, dict):
+        return {k: _strip(v) for k, v in x.items() if k not in ("description", "title", "$id", "$schema")}
+    if isinstance(x, list):
+        return [_strip(v) for v in x]
+    return x
+
+
+@pytest.mark.parametrize("cls,name", [(UavBroadcast, "uav_broadcast"), (WorldState, "world_state")])
+def test_schema_files_match_the_codec(cls, name):
+    generated = msgspec.json.schema(cls)
+    root = generated["$defs"].pop(cls.__name__)
+    if generated["$defs"]:
+        root["$defs"] = generated["$defs"]
+    assert _strip(schema(name)) == _strip(root), f"msg_schemas/{name}.schema.json is out of date with messages.py"
+    assert schema(name)["$id"] == (BROADCAST_SCHEMA if cls is UavBroadcast else WORLD_SCHEMA)
+    readme = (SCHEMAS / "README.md").read_text()
+    assert f"{name}.schema.json" in readme
+
+
+def test_round_trip_and_schema_validation():
+    for msg, name, decode in ((prelock(), "uav_broadcast", codec.decode_broadcast),
+                              (world(), "world_state", codec.decode_world)):
+        data = codec.encode(msg)
+        jsonschema.validate(json.loads(data), schema(name))
+        assert decode(data) == msg
+        assert decode(data.decode()) == msg  # str works as well as bytes
+
+
+def reason(fn, data) -> str:
+    with pytest.raises(MessageRejected) as e:
+        fn(data)
+    return e.value.reason
+
+
+def test_each_refusal_names_its_reason():
+    enc = codec.encode
+    b = codec.decode_broadcast
+    assert reason(b, b"{not json") == "malformed"
+    assert reason(b, b"\xff\xfe\x00") == "malformed"
+    other_version = {**json.loads(enc(prelock())), "schema": "hetuav.uav_broadcast/2"}
+    assert reason(b, json.dumps(other_version)) == "unknown_version"
+    assert reason(b, json.dumps({**json.loads(enc(prelock())), "extra": 1})) == "malformed"
+    assert reason(b, json.dumps({**json.loads(enc(prelock())), "seq": "7"})) == "malformed"
+    assert reason(b, b" " * (1 << 21)) == "too_large"
+    assert reason(b, enc(prelock(run="other"))) == "foreign_run"
+    assert reason(b, enc(prelock(uav=N))) == "unknown_uav"
+    assert reason(b, enc(prelock(target=P))) == "out_of_range"
+    assert reason(b, enc(prelock(remaining=[0, 1]))) == "out_of_range"
+    assert reason(b, enc(prelock(deadline=1.0))) == "out_of_range"  # before t
+    assert reason(b, enc(prelock(t=-1.0))) == "out_of_range"
+    assert reason(b, enc(prelock(kind="base"))) == "out_of_range"  # a base decision has no target
+    assert reason(b, enc(prelock(ticket=0))) == "out_of_range"
+    assert reason(b, json.dumps({**json.loads(enc(prelock())), "t": 1e400})) == "malformed"
+    w = codec.decode_world
+    assert reason(w, enc(world(uav_state=[0, 1, 2]))) == "out_of_range"
+    assert reason(w, enc(world(uav_pos=[[0.1, 0.2, 0.3]] * N))) == "out_of_range"
+    assert reason(w, enc(world(uav_rem_exec=[0, 0, -1.0, 0]))) == "out_of_range"
+    assert reason(w, enc(world(deciders=[Decider(uav=9, ticket=1)]))) == "unknown_uav"
+    assert reason(w, enc(world(run="x"))) == "foreign_run"
+    assert reason(w, enc(prelock())) == "unknown_version"  # a broadcast is not a world state
+    assert set(REJECT_REASONS) >= {"malformed", "unknown_version", "out_of_range", "foreign_run", "unknown_uav",
+                                   "duplicate", "reordered"}
+
+
+def _mutations(rng: random.Random, good: list[bytes]) -> bytes:
+    """One message that may or may not be valid: a mutation of a good one, or noise."""
+    base = rng.choice(good)
+    kind = rng.randrange(8)
+    if kind == 0:
+        return bytes(rng.randrange(256) for _ in range(rng.randrange(0, 200)))
+    if kind == 1:
+        cut = rng.randrange(len(base))
+        return base[:cut]
+    if kind == 2:
+        data = bytearray(base)
+        for _ in range(rng.randrange(1, 6)):
+            data[rng.randrange(len(data))] = rng.randrange(256)
+        return bytes(data)
+    obj = json.loads(base)
+    key = rng.choice(list(obj))
+    junk = [None, -1, 0, 1, 2**63, -2**70, 1e308, -1e-300, "", "x" * 300, [], {}, [1, "a"], True, 3.5,
+            [[0.1]], [[1e300, -1e300]] * 3, "hetuav.world_state/1", "hetuav.uav_broadcast/9"]
+    if kind in (3, 4, 5):
+        obj[key] = rng.choice(junk)
+    elif kind == 6:
+        del obj[key]
+    else:
+        obj[rng.choice(["zz", "Schema", key.upper()])] = rng.choice(junk)
+    return json.dumps(obj).encode()
+
+
+def test_fuzz_3000_messages_never_raise_anything_but_a_refusal():
+    rng = random.Random(1234)
+    good = [codec.encode(prelock()), codec.encode(prelock(kind="hello", target=-1, remaining=[], deadline=None,
+                                                          ticket=0, peers=[0, 2])),
+            codec.encode(world()), codec.encode(world(phase="discovery"))]
+    stats = MessageStats(__import__("logging").getLogger("test.fuzz"))
+    accepted = 0
+    for _ in range(3000):
+        data = _mutations(rng, good)
+        for decode in (codec.decode_broadcast, codec.decode_world):
+            try:
+                msg = decode(data)
+            except MessageRejected as e:
+                assert e.reason in REJECT_REASONS
+                stats.reject(e, "fuzz")
+            else:
+                accepted += 1
+                assert isinstance(msg, (UavBroadcast, WorldState))
+                # what was accepted re-encodes and passes its schema
+                jsonschema.validate(json.loads(codec.encode(msg)),
+                                    schema("uav_broadcast" if isinstance(msg, UavBroadcast) else "world_state"))
+    assert sum(stats.rejected.values()) > 4000
+    assert len(stats.rejected) >= 4  # several kinds of refusal were exercised
+    assert accepted < 3000

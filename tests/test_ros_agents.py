@@ -1,0 +1,256 @@
+"""The swarm's agents (world simulator, UAVs) over the in-memory bus: no ROS needed.
+
+Correctness: in lockstep the decentralised mission reproduces the in-process simulator's
+schedule exactly, every UAV's view (built from messages only) equals the simulator's view
+at every decision, CCT deadlines agree; robustness: bad messages change nothing; a UAV
+that dies is failed and the survivors complete the mission.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import random
+
+import numpy as np
+import pytest
+
+from hetuav_ros.core.config import Perturbation, SimConfig
+from hetuav_ros.core.generator import generate_scenario
+from hetuav_ros.core.messages import Codec, UavBroadcast
+from hetuav_ros.core.validate import validate_schedule
+from hetuav_ros.core.view import UAV_STATE_NAMES
+from hetuav_ros.planners import get_planner, run_episode
+from hetuav_ros.planners.base import OnlinePlanner
+from hetuav_ros.ros.in_process import run_mission
+from hetuav_ros.transport.base import TOPIC_BROADCAST, TOPIC_WORLD, InProcessBus
+
+PERTURBED = Perturbation(failure_prob=0.3, param_variation=0.2, dynamic_rate=0.3)
+
+
+def without_planner(schedule) -> dict:
+    d = schedule.to_dict()
+    d.pop("planner")
+    return d
+
+
+@pytest.mark.parametrize("scenario,seed,pert,cfg", [
+    ("S1", 0, Perturbation(), SimConfig()),
+    ("S1", 1, PERTURBED, SimConfig()),
+    ("S2", 0, Perturbation(), SimConfig()),
+    ("S2", 2, PERTURBED, SimConfig()),
+    ("S3", 1, PERTURBED, SimConfig()),
+    ("S1", 3, Perturbation(), SimConfig(cct=False)),
+])
+def test_lockstep_reproduces_the_in_process_schedule(scenario, seed, pert, cfg):
+    inst = generate_scenario(scenario, seed)
+    ref = run_episode(inst, get_planner("greedy"), seed=seed, perturbation=pert, config=cfg)
+    res = run_mission(inst, planner="greedy", seed=seed, perturbation=pert, config=cfg)
+    assert res.outcome == "success" or res.outcome == ("deadlock" if ref.outcome["deadlock"] else "timeout")
+    assert without_planner(res.schedule) == without_planner(ref)
+    assert validate_schedule(inst, res.schedule) == []
+    st = res.world.stats
+    assert st.cct_mismatch == 0 and st.rollbacks_unexpected == 0 and st.rollbacks_missing == 0
+    assert st.rollbacks_heard == ref.outcome["rollbacks"]
+    assert st.rejected_decisions == 0
+    assert sum(u.barrier_timeouts for u in res.uavs) == 0
+    assert res.world.msgs.rejected == {} and all(u.msgs.rejected == {} for u in res.uavs)
+
+
+class ViewChecker(OnlinePlanner):
+    """Greedy, but first checks the view from messages against the simulator's ground truth."""
+
+    name = "greedy"
+
+    def __init__(self, sims: list, checked: list):
+        self.inner, self.sims, self.checked = get_planner("greedy"), sims, checked
+
+    def decide(self, view):
+        truth = self.sims[0].view(view.uav)
+        for f in ("mask", "uav_pos", "uav_state", "uav_target", "uav_rem_exec", "uav_rem_flight", "uav_waiting",
+                  "task_status", "task_remaining", "task_rem_exec"):
+            np.testing.assert_array_equal(getattr(view, f), getattr(truth, f), err_msg=f"uav_{view.uav}: {f}")
+        assert view.t == truth.t and view.t_hist == truth.t_hist
+        self.checked.append(view.uav)
+        return self.inner.decide(view)
+
+
+def test_every_uav_view_equals_the_simulators_view(monkeypatch):
+    from hetuav_ros.ros import in_process
+
+    inst = generate_scenario("S2", 1)
+    sims, checked = [], []
+    real = in_process.get_planner
+    monkeypatch.setattr(in_process, "get_planner", lambda name, **kw: ViewChecker(sims, checked) if name == "check"
+                        else real(name, **kw))
+    from hetuav_ros.ros import world_agent
+    real_sim = world_agent.Simulator
+
+    class Recording(real_sim):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            sims.append(self)
+
+    monkeypatch.setattr(world_agent, "Simulator", Recording)
+    res = run_mission(inst, planner="check", seed=1, perturbation=PERTURBED)
+    assert res.outcome == "success"
+    assert len(checked) == res.schedule.outcome["decisions"] > 50
+
+
+def test_free_running_completes_close_to_lockstep():
+    inst = generate_scenario("S1", 0)
+    lock = run_mission(inst, planner="greedy", seed=0)
+    free = run_mission(inst, planner="greedy", seed=0, mode="free", time_scale=400.0)
+    assert free.outcome == "success"
+    assert validate_schedule(inst, free.schedule) == []
+    m0, m1 = lock.schedule.metrics, free.schedule.metrics
+    assert m1["success_rate"] == m0["success_rate"] == 1.0
+    assert abs(m1["makespan"] - m0["makespan"]) <= 0.1 * m0["makespan"]
+    assert free.world.stats.cct_mismatch == 0
+
+
+def test_a_dead_uav_is_failed_and_the_survivors_complete_the_mission():
+    inst = generate_scenario("S2", 0)
+    bus = InProcessBus()
+    state = {"killed": False}
+
+    def kill_when_due():
+        world = res_world[0]
+        if not state["killed"] and world.sim.t >= 5.0:
+            bus.kill("uav_3")
+            state["killed"] = True
+
+    res_world = []
+    from hetuav_ros.ros import in_process
+    real_build = in_process.build_agents
+
+    def build(*a, **kw):
+        w, u = real_build(*a, **kw)
+        res_world.append(w)
+        return w, u
+
+    in_process.build_agents = build
+    try:
+        res = run_mission(inst, bus=bus, planner="greedy", seed=0, on_round=kill_when_due)
+    finally:
+        in_process.build_agents = real_build
+    assert state["killed"]
+    sched = res.schedule
+    assert res.outcome == "success"
+    assert validate_schedule(inst, sched) == []
+    assert sched.uavs[3].segments[-1].kind == "failed"
+    assert any(e.kind == "failure" and e.uav == 3 for e in sched.events)
+    assert 3 in res.world.stats.failures_noticed
+    statuses = {t.status for t in sched.tasks}
+    assert "open" not in statuses
+
+
+# ---------------------------------------------------------------------------------- fuzzing
+def bad_messages(rng: random.Random, topic: str, payload: bytes, codec: Codec, old: list[bytes]) -> list[bytes]:
+    """Messages that must all be refused, made from a real one: every kind of fault."""
+    obj = json.loads(payload)
+    out = []
+    k = rng.randrange(9)
+    if k == 0:
+        out.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 80))))  # noise
+    elif k == 1:
+        out.append(payload[: rng.randrange(1, len(payload) - 1)])  # truncated
+    elif k == 2:
+        out.append(json.dumps({**obj, "schema": obj["schema"][:-1] + "2"}).encode())  # unknown version
+    elif k == 3:
+        out.append(json.dumps({**obj, "run": "another-mission"}).encode())  # foreign run
+    elif k == 4 and topic == TOPIC_BROADCAST:
+        out.append(json.dumps({**obj, "uav": 10_000}).encode())  # unknown UAV id
+    elif k == 5 and topic == TOPIC_BROADCAST:
+        out.append(json.dumps({**obj, "target": 999, "kind": "prelock"}).encode())  # out of range
+    elif k == 5:
+        out.append(json.dumps({**obj, "uav_state": obj.get("uav_state", [])[:-1] or [9]}).encode())
+    elif k == 6:
+        out.append(payload)  # duplicate
+    elif k == 7 and old:
+        out.append(rng.choice(old))  # replayed: older than what its sender sent since
+    else:
+        out.append(json.dumps({**obj, "seq": "7"}).encode())  # wrong type
+    return out
+
+
+def test_fuzz_1000s_of_bad_messages_change_nothing():
+    inst = generate_scenario("S1", 4)
+    ref = run_episode(inst, get_planner("greedy"), seed=4)
+    bus = InProcessBus()
+    rng = random.Random(7)
+    codec = Codec("in-process", inst.n, inst.p, inst.d, inst.dim)
+    sent = {"bad": 0}
+    old: dict[str, list[bytes]] = {TOPIC_BROADCAST: [], TOPIC_WORLD: []}
+
+    def intercept(topic: str, payload: bytes) -> list[bytes]:
+        out = [payload]
+        for _ in range(rng.randrange(4, 20)):
+            bad = bad_messages(rng, topic, payload, codec, old[topic])
+            sent["bad"] += len(bad)
+            out += bad
+        old[topic].append(payload)
+        return out
+
+    bus.intercept = intercept
+    logging.getLogger("hetuav").setLevel(logging.ERROR)
+    try:
+        res = run_mission(inst, bus=bus, planner="greedy", seed=4)
+    finally:
+        logging.getLogger("hetuav").setLevel(logging.NOTSET)
+    assert sent["bad"] >= 1000
+    assert without_planner(res.schedule) == without_planner(ref)
+    refused = sum(res.world.msgs.rejected.values()) + sum(sum(u.msgs.rejected.values()) for u in res.uavs)
+    assert refused >= sent["bad"]  # every bad copy was refused by everyone who received it
+    reasons = set(res.world.msgs.rejected) | {r for u in res.uavs for r in u.msgs.rejected}
+    assert {"malformed", "unknown_version", "foreign_run", "duplicate", "reordered", "unknown_uav"} <= reasons
+
+
+def test_world_state_names_no_intentions():
+    """The world publishes what sensors see; pre-locks and targets come only from UAVs."""
+    from hetuav_ros.core.messages import WorldState
+    assert not {"uav_target", "task_remaining", "prelock", "supply"} & set(WorldState.__struct_fields__)
+    assert "remaining" in UavBroadcast.__struct_fields__ and "target" in UavBroadcast.__struct_fields__
+    assert len(UAV_STATE_NAMES) == 5
+
+
+def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeout():
+    inst = generate_scenario("S1", 0)
+    bus = InProcessBus()
+    from hetuav_ros.ros import in_process
+    real_build = in_process.build_agents
+
+    def build(*a, **kw):
+        w, u = real_build(*a, **kw)
+        bus.kill("uav_4")  # dead before it said hello
+        return w, u
+
+    in_process.build_agents = build
+    try:
+        res = run_mission(inst, bus=bus, planner="greedy", seed=0, discovery_timeout=1.5)
+    finally:
+        in_process.build_agents = real_build
+    assert res.outcome == "success"
+    assert res.world.stats.not_discovered == [4]
+    sched = res.schedule
+    assert validate_schedule(inst, sched) == []
+    assert [s.kind for s in sched.uavs[4].segments] == ["failed"] and sched.uavs[4].segments[0].start == 0.0
+
+
+def test_lockstep_with_the_policy_planner_reproduces_the_simulator(tmp_path):
+    """Each UAV agent holds its own policy planner (its own LSTM state and observation window)."""
+    try:
+        from hetuav_ros.policy.checkpoint import Checkpoint, save_checkpoint
+        from hetuav_ros.policy.spec import ModelConfig, param_shapes
+    except ImportError as e:  # the policy package is another issue's; skip only if it is absent
+        pytest.skip(f"policy package not available: {e}")
+    cfg = ModelConfig(d_model=32, n_heads=4, ff_hidden=48)
+    rng = np.random.default_rng(0)
+    weights = {k: (rng.normal(size=s) * 0.3).astype(np.float32) for k, s in param_shapes(cfg).items()}
+    path = tmp_path / "random.npz"
+    save_checkpoint(path, Checkpoint(cfg, weights))
+    inst = generate_scenario("S1", 5)
+    ref = run_episode(inst, get_planner("policy", path=path), seed=3, perturbation=PERTURBED)
+    res = run_mission(inst, planner="policy", planner_options={"path": str(path)}, seed=3, perturbation=PERTURBED)
+    assert without_planner(res.schedule) == without_planner(ref)
+    assert res.world.stats.cct_mismatch == 0

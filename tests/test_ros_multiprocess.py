@@ -1,0 +1,121 @@
+"""The real deployment: scripts/launch_swarm.py with one OS process per node.
+
+A UAV is SIGKILLed mid-mission: it is noticed within 1 s, the mission completes, the
+schedule validates, the recording verifies; Ctrl-C stops everything. Every test checks
+that no process and no new Fast DDS shared-memory file is left behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy is not installed: bash scripts/setup_env.sh ros")
+
+from hetuav_ros.core.instance_io import load_instance  # noqa: E402
+from hetuav_ros.core.schedule import load_schedule  # noqa: E402
+from hetuav_ros.core.validate import validate_schedule  # noqa: E402
+from hetuav_ros.transport.dds import clean_shm, shm_files  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = ROOT / "scripts" / "launch_swarm.py"
+
+
+def processes_mentioning(text: str) -> list[int]:
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            found.append(int(pid))
+    return found
+
+
+@pytest.fixture
+def clean_machine(tmp_path):
+    before = shm_files()
+    yield tmp_path
+    left = processes_mentioning(str(tmp_path))
+    for pid in left:  # only processes of this test's own run (their command line names tmp_path)
+        os.kill(pid, signal.SIGKILL)
+    clean_shm()
+    assert not left, f"processes left behind: {left}"
+    assert not (shm_files() - before), f"shared-memory files left behind: {sorted(shm_files() - before)}"
+
+
+def _has_rerun() -> bool:
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_machine):
+    out = clean_machine / "run"
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "2", "--planner", "greedy",
+           "--time-mode", "free", "--time-scale", "4", "--kill", "uav_2@4.0", "-o", str(out), "--timeout", "150"]
+    record = _has_rerun()
+    if record:
+        cmd += ["--record", str(out / "mission.rrd")]
+    env = {**os.environ, "XDG_CONFIG_HOME": str(clean_machine / "xdg"), "XDG_DATA_HOME": str(clean_machine / "xdg")}
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=200, env=env)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "mission COMPLETE" in r.stdout
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["mission_complete"] and summary["schedule_valid"]
+    kill = summary["kills"][0]
+    noticed = summary["deployment"]["failures_noticed"]["uav_2"]
+    assert kill["uav"] == 2 and kill["t"] >= 4.0
+    assert noticed["wall"] - kill["wall"] < 1.0, "a killed UAV must be noticed within 1 s of wall time"
+    inst = load_instance(out / "instance.json")
+    sched = load_schedule(out / "schedule.json")
+    assert validate_schedule(inst, sched) == []
+    assert sched.uavs[2].segments[-1].kind == "failed"
+    assert any(e.kind == "failure" and e.uav == 2 for e in sched.events)
+    assert all(t.status == "done" for t in sched.tasks)  # the survivors covered everything
+    assert summary["deployment"]["cct"]["mismatch"] == 0
+    assert summary["processes"]["uav_exit_codes"]["uav_2"] == -signal.SIGKILL
+    assert all(c == 0 for u, c in summary["processes"]["uav_exit_codes"].items() if u != "uav_2")
+    if record:
+        from hetuav_ros.viz.recording import verify_recording
+
+        info = verify_recording(out / "mission.rrd")
+        assert info["n_uavs"] == inst.n and info["n_tasks"] == inst.p
+        assert info["events_by_kind"].get("failure") == 1 and info["events_by_kind"].get("uav_lost") == 1
+        dep = summary["deployment"]  # the UAVs log each answer, refused ones (free mode) included
+        logged = sum(info["decisions"].values())
+        assert sched.outcome["decisions"] <= logged <= dep["decisions"] + dep["rejected_decisions"] + 1
+
+
+def test_ctrl_c_stops_every_process(clean_machine):
+    out = clean_machine / "run"
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy",
+           "--time-mode", "free", "--time-scale", "0.5", "-o", str(out)]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    status = out / "logs" / "world_sim.stdout"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and p.poll() is None:
+        if status.is_file() and '"phase": "running"' in status.read_text():
+            break
+        time.sleep(0.1)
+    assert p.poll() is None, p.communicate()
+    assert len(processes_mentioning(str(out))) >= 10  # the launcher, world_sim and 9 UAVs
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=30)
+    assert p.returncode == 130, stderr[-2000:]
+    assert "interrupted" in stderr
+    assert not processes_mentioning(str(out))
