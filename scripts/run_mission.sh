@@ -1,33 +1,35 @@
 #!/usr/bin/env bash
-# The README's main job: one mission of the greedy baseline on scenario S2 (seed 0).
+# The README's main job: a decentralised S2 mission (seed 0): 15 UAV node processes and the
+# world simulator over ROS 2 (DDS confined to loopback), each UAV deciding with the shipped
+# policy (greedy when no policy has been shipped yet), recorded for Rerun.
 #
-#   bash scripts/run_mission.sh
+#   bash scripts/run_mission.sh [extra launch_swarm.py options, e.g. --kill uav_3@5.0]
 #
-# Sets up .venv (scripts/setup_env.sh, idempotent), runs one simulated episode, checks the
-# schedule with the validator (hetuav simulate exits 1 on an invalid one and writes
-# nothing) and writes the schedule and its Gantt chart under out/mission/, next to the
-# instance file it was run on (the same instance: the generator is seeded).
-# HETUAV_NO_SETUP=1 skips the set-up (an already-built .venv, no network).
-# (This becomes the ROS 2 swarm launch once the nodes exist.)
+# Sets up .venv (scripts/setup_env.sh, idempotent), launches the swarm, prints the metrics,
+# and writes under out/mission/: schedule.json (validated), metrics.json, mission.rrd
+# (open it with: .venv/bin/rerun out/mission/mission.rrd) and gantt.png.
+# Exits non-zero when the mission fails. HETUAV_NO_SETUP=1 skips the set-up.
 set -euo pipefail
 
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
-if [[ "${HETUAV_NO_SETUP:-0}" != "1" && -f scripts/setup_env.sh ]]; then
+if [[ "${HETUAV_NO_SETUP:-0}" != "1" ]]; then
     bash scripts/setup_env.sh
 fi
 
-HETUAV=.venv/bin/hetuav
-if [[ ! -x "$HETUAV" ]]; then
-    echo "[run_mission] ERROR: $HETUAV not found; run: bash scripts/setup_env.sh" >&2
+PY=.venv/bin/python
+if [[ ! -x "$PY" ]]; then
+    echo "[run_mission] ERROR: $PY not found; run: bash scripts/setup_env.sh" >&2
     exit 2
 fi
 
 OUT=out/mission
-"$HETUAV" gen --scenario S2 --seed 0 -o "$OUT/instance.json"
-"$HETUAV" simulate --scenario S2 --seed 0 --planner greedy -o "$OUT/schedule.json" --gantt "$OUT/gantt.png"
+mkdir -p "$OUT"
+.venv/bin/hetuav gen --scenario S2 --seed 0 -o "$OUT/instance.json" >/dev/null
+"$PY" scripts/launch_swarm.py "$OUT/instance.json" --seed 0 --planner auto \
+    --record "$OUT/mission.rrd" -o "$OUT" "$@"
+.venv/bin/hetuav show "$OUT/instance.json" "$OUT/schedule.json" --gantt "$OUT/gantt.png" >/dev/null
 
-echo "[run_mission] instance:    $PWD/$OUT/instance.json"
 echo "[run_mission] schedule:    $PWD/$OUT/schedule.json"
+echo "[run_mission] recording:   $PWD/$OUT/mission.rrd   (view: .venv/bin/rerun $OUT/mission.rrd)"
 echo "[run_mission] Gantt chart: $PWD/$OUT/gantt.png"
-echo "[run_mission] inspect:     $HETUAV show $OUT/instance.json $OUT/schedule.json"
