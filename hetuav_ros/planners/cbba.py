@@ -79,7 +79,7 @@ from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
-from .hungarian import CoalitionTimeline, check_seed
+from .coalition import CoalitionTimeline, check_seed
 
 NO_WINNER = -1
 GRAPHS = ("full", "ring", "random")
@@ -475,7 +475,7 @@ def commit_paths(tl: CoalitionTimeline, paths: dict[int, list[int]]) -> dict:
         if not tl.covers(j, members):
             members = tl.greedy_coalition(j, arr, members)
         members = tl.minimal_coalition(j, members, arr)
-        return float(arr[members].max()), members
+        return tl.start_of(j, members, arr), members
 
     def earliest(tasks) -> tuple[int, list[int]]:
         """The task of ``tasks`` with the earliest planned start (ties: lowest id), and its coalition."""

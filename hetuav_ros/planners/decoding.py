@@ -19,6 +19,9 @@ The tasks are taken one by one in priority order; for task j:
    which is exactly what the decoder assumed;
 4. the members are busy until T + q_j at j's position; j is appended to their sequences.
 
+Steps 1, 2 and 4 are the timing model every offline planner shares
+(``coalition.CoalitionTimeline``: ``earliest_start``, ``book``); step 3 is the decoder's own.
+
 A decoded plan cannot deadlock in the simulator: every sequence follows the one global
 order, so the earliest unfinished task of that order always has all its members either
 there or on their way. With nominal parameters the simulator reproduces the decoder's
@@ -35,17 +38,18 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pymoo.core.termination import Termination
-from pymoo.termination.collection import TerminationCollection
-from pymoo.termination.max_gen import MaximumGenerationTermination
-from pymoo.termination.max_time import TimeBasedTermination
 
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, evaluate_plan, register
+from .coalition import CoalitionTimeline, check_seed
+
+if TYPE_CHECKING:
+    from pymoo.core.termination import Termination
 
 
 def member_score(gain: int, start: float, ready: float) -> float:
@@ -77,49 +81,14 @@ class Decoder:
     ``tasks`` are the tasks to plan: the open ones (all at t = 0) that the alive fleet can
     cover; an uncoverable task is failed by the simulator at once, so it is left out.
     A priority order is a permutation of ``range(len(tasks))`` (positions in ``tasks``).
+    The timing (availability, arrivals, common starts, commits) is ``CoalitionTimeline``'s.
     """
 
     def __init__(self, instance: Instance, start: StartState | None = None):
-        inst = instance
-        self.inst = inst
-        n, p = inst.n, inst.p
-        if start is None:
-            ready = np.zeros(n)
-            pos = np.asarray(inst.uav_base, dtype=np.float64)
-            alive = np.ones(n, dtype=bool)
-            open_ = np.ones(p, dtype=bool)
-            t0 = 0.0
-        else:
-            t0 = float(start.t)
-            ready = np.maximum(np.asarray(start.uav_ready, dtype=np.float64), t0)
-            pos = np.asarray(start.uav_pos, dtype=np.float64).reshape(n, inst.dim)
-            alive = np.asarray(start.alive, dtype=bool)
-            open_ = np.asarray(start.task_open, dtype=bool)
-        skills = inst.uav_skills
-        fleet = skills[alive].sum(axis=0)
-        coverable = np.all(inst.task_req <= fleet, axis=1)
-        self.tasks: list[int] = [int(j) for j in np.flatnonzero(open_ & coverable)]
-        self.uavs: list[int] = [int(u) for u in np.flatnonzero(alive)]
-        self.t0 = t0
-        self.ready0: list[float] = [float(x) for x in ready]
-        speed = inst.uav_speed
-        tp = inst.task_pos
-        # Flight times at nominal speed, computed as the simulator does (norm / speed).
-        # loc p = the UAV's starting point; loc j < p = task j.
-        self.fly = [[[0.0] * p for _ in range(p + 1)] for _ in range(n)]   # (n, p+1, p)
-        self.home = [[0.0] * (p + 1) for _ in range(n)]                    # (n, p+1)
-        for u in self.uavs:
-            base = inst.uav_base[u]
-            for j in range(p):
-                self.fly[u][p][j] = float(np.linalg.norm(tp[j] - pos[u])) / speed[u]
-                self.home[u][j] = float(np.linalg.norm(base - tp[j])) / speed[u]
-                for k in range(p):
-                    self.fly[u][k][j] = float(np.linalg.norm(tp[j] - tp[k])) / speed[u]
-            self.home[u][p] = float(np.linalg.norm(base - pos[u])) / speed[u]
-        self.skills: list[tuple[int, ...]] = [tuple(int(x) for x in row) for row in skills]
-        self.req: list[tuple[int, ...]] = [tuple(int(x) for x in row) for row in inst.task_req]
-        self.dur: list[float] = [float(x) for x in inst.task_dur]
-        self.d = inst.d
+        self.inst = instance
+        self.timeline = CoalitionTimeline(instance, start)
+        """The fleet's availability before any task is decoded."""
+        self.tasks: list[int] = list(self.timeline.todo)
 
     @property
     def size(self) -> int:
@@ -127,44 +96,23 @@ class Decoder:
         return len(self.tasks)
 
     # ------------------------------------------------------------------ one task
-    def _coalition(self, j: int, ready: list[float], loc: list[int]) -> tuple[float, list[int]]:
-        """(common start T, minimal coalition) for task j given each UAV's availability."""
-        req = self.req[j]
-        cand = []
-        for u in self.uavs:
-            s = self.skills[u]
-            if any(s[k] and req[k] for k in range(self.d)):
-                cand.append((ready[u] + self.fly[u][loc[u]][j], u))
-        cand.sort()
-        # shortest covering prefix -> T
-        rem = list(req)
-        need = sum(rem)
-        cut = 0
-        for cut, (arr, u) in enumerate(cand, start=1):
-            s = self.skills[u]
-            for k in range(self.d):
-                if s[k] and rem[k]:
-                    rem[k] -= 1
-                    need -= 1
-            if need == 0:
-                break
-        T = cand[cut - 1][0]
-        eligible = cand[:cut]
-        while cut < len(cand) and cand[cut][0] <= T:  # arrival ties at T are eligible too
-            eligible.append(cand[cut])
-            cut += 1
+    def _coalition(self, tl: CoalitionTimeline, j: int) -> tuple[float, list[int]]:
+        """(common start T, minimal coalition, sorted) for task j given the availability in ``tl``."""
+        T, eligible = tl.earliest_start(j)
         if len(eligible) == 1:
-            return T, [eligible[0][1]]
+            return T, eligible
         # greedy weighted set cover: most skills still needed per unit of time consumed
-        rem = list(req)
+        ready = tl.ready.tolist()
+        skills = tl.skill_rows
+        rem = list(tl.req_rows[j])
         need = sum(rem)
         members: list[int] = []
-        pool = [u for _, u in eligible]
+        pool = list(eligible)
         while need:
             best, best_score = -1, -math.inf
             for u in pool:
-                s = self.skills[u]
-                gain = sum(1 for k in range(self.d) if s[k] and rem[k])
+                s = skills[u]
+                gain = sum(1 for k, r in enumerate(rem) if s[k] and r)
                 if gain == 0:
                     continue
                 score = member_score(gain, T, ready[u])
@@ -172,79 +120,54 @@ class Decoder:
                     best, best_score = u, score
             members.append(best)
             pool.remove(best)
-            s = self.skills[best]
-            for k in range(self.d):
-                if s[k] and rem[k]:
+            s = skills[best]
+            for k, r in enumerate(rem):
+                if s[k] and r:
                     rem[k] -= 1
                     need -= 1
         # drop redundant members, most time consumed first
-        if len(members) > 1:
-            for u in sorted(members, key=lambda w: ready[w]):
-                rest = [w for w in members if w != u]
-                if self._covers(rest, req):
-                    members = rest
-        return T, sorted(members)
-
-    def _covers(self, members: list[int], req: tuple[int, ...]) -> bool:
-        for k in range(self.d):
-            if req[k] and sum(self.skills[u][k] for u in members) < req[k]:
-                return False
-        return True
+        return T, tl.drop_redundant(j, sorted(members, key=lambda w: ready[w]))
 
     # ------------------------------------------------------------------ whole plans
     def decode(self, order) -> Decoded:
         """Decode a priority order (a permutation of ``range(self.size)``)."""
-        inst = self.inst
-        p = inst.p
-        ready = list(self.ready0)
-        loc = [p] * inst.n
-        sequences: list[list[int]] = [[] for _ in range(inst.n)]
+        tl = self.timeline.copy()
         coalitions: dict[int, list[int]] = {}
         starts: dict[int, float] = {}
         for i in order:
             j = self.tasks[int(i)]
-            T, members = self._coalition(j, ready, loc)
-            end = T + self.dur[j]
-            for u in members:
-                ready[u] = end
-                loc[u] = j
-                sequences[u].append(j)
+            T, members = self._coalition(tl, j)
+            tl.book(j, members, T)
             coalitions[j] = members
             starts[j] = T
         # every alive UAV ends at its base, flying home from where it last is
-        makespan = max((ready[u] + self.home[u][loc[u]] for u in self.uavs), default=self.t0)
-        return Decoded(sequences, coalitions, starts, makespan)
+        return Decoded(tl.sequences, coalitions, starts, tl.makespan())
 
     def nearest_order(self) -> list[int]:
         """Tasks by the earliest arrival of any UAV that can contribute (ties: lowest id)."""
-        p = self.inst.p
+        tl = self.timeline
         def first_arrival(i: int) -> float:
             j = self.tasks[i]
-            req = self.req[j]
-            return min(self.ready0[u] + self.fly[u][p][j] for u in self.uavs
-                       if any(self.skills[u][k] and req[k] for k in range(self.d)))
+            return float(tl.arrivals(j)[tl.contributors[j]].min())
         return sorted(range(self.size), key=lambda i: (first_arrival(i), self.tasks[i]))
 
     def priority_order(self) -> list[int]:
         """The earliest-start dispatching order: repeatedly the task that can start first
         (ties: the one that finishes first, then the lowest id)."""
-        p = self.inst.p
-        ready = list(self.ready0)
-        loc = [p] * self.inst.n
+        tl = self.timeline.copy()
+        dur = self.inst.task_dur
         left = list(range(self.size))
         order: list[int] = []
         while left:
             best = None
             for i in left:
                 j = self.tasks[i]
-                T, members = self._coalition(j, ready, loc)
-                key = (T, T + self.dur[j], j)
+                T, members = self._coalition(tl, j)
+                key = (T, T + float(dur[j]), j)
                 if best is None or key < best[0]:
                     best = (key, i, members)
-            (T, end, j), i, members = best
-            for u in members:
-                ready[u] = end
-                loc[u] = j
+            (T, _, j), i, members = best
+            tl.book(j, members, T)
             order.append(i)
             left.remove(i)
         return order
@@ -270,8 +193,7 @@ class DispatchPlanner(OfflinePlanner):
     name = "dispatch"
 
     def plan(self, instance: Instance, seed: int = 0, start: StartState | None = None) -> Plan:
-        check_budget_int("seed", seed, 0)
-        check_start(instance, start)
+        check_seed(seed)
         decoder = Decoder(instance, start)
         decoded = decoder.decode(decoder.priority_order())
         return Plan(decoded.sequences, {"decoder_makespan": decoded.makespan, "tasks_planned": decoder.size})
@@ -300,31 +222,15 @@ def solve_exactly(fitness: "OrderFitness", size: int) -> None:
 
 def budget_termination(n_gen: int, time_limit: float | None) -> Termination:
     """pymoo termination: after ``n_gen`` generations, or ``time_limit`` seconds if given."""
+    # pymoo is imported here, not with the module: the decoder and ``dispatch`` do without it
+    from pymoo.termination.collection import TerminationCollection
+    from pymoo.termination.max_gen import MaximumGenerationTermination
+    from pymoo.termination.max_time import TimeBasedTermination
+
     parts: list[Termination] = [MaximumGenerationTermination(n_gen)]
     if time_limit is not None:
         parts.append(TimeBasedTermination(time_limit))
     return TerminationCollection(*parts)
-
-
-def check_start(instance: Instance, start: StartState | None) -> None:
-    """Shapes and values of a residual start state; raises ``InputError`` naming the field."""
-    if start is None:
-        return
-    if not isinstance(start, StartState):
-        raise InputError("start", type(start).__name__, "expected a StartState or None")
-    if isinstance(start.t, bool) or not isinstance(start.t, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(start.t) or start.t < 0:
-        raise InputError("start.t", start.t, "must be a finite number >= 0")
-    n, p = instance.n, instance.p
-    for name, shape in (("uav_pos", (n, instance.dim)), ("uav_ready", (n,)), ("alive", (n,)), ("task_open", (p,))):
-        a = np.asarray(getattr(start, name))
-        if a.shape != shape:
-            raise InputError(f"start.{name}", a.shape, f"expected shape {shape}")
-    alive = np.asarray(start.alive, dtype=bool)
-    for name in ("uav_pos", "uav_ready"):
-        a = np.asarray(getattr(start, name), dtype=np.float64)[alive]
-        if not np.all(np.isfinite(a)):
-            raise InputError(f"start.{name}", a.tolist(), "values of alive UAVs must be finite")
 
 
 def check_prob(name: str, value) -> float:

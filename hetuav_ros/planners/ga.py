@@ -36,8 +36,9 @@ from pymoo.optimize import minimize
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
+from .coalition import check_seed
 from .decoding import (EXACT_SIZE, Decoder, OrderFitness, budget_termination, check_budget_int, check_prob,
-                       check_start, check_time_limit, seed_orders, solve_exactly)
+                       check_time_limit, seed_orders, solve_exactly)
 
 
 class OrderProblem(Problem):
@@ -103,8 +104,7 @@ class GaPlanner(OfflinePlanner):
                 "crossover_prob": self.crossover_prob, "mutation_prob": self.mutation_prob}
 
     def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
-        seed = check_budget_int("seed", seed, 0)
-        check_start(instance, start)
+        seed = check_seed(seed)
         t0 = time.perf_counter()
         decoder = Decoder(instance, start)
         fitness = OrderFitness(decoder, start)

@@ -18,7 +18,7 @@ serve first those with the least. Here a UAV's load is its projected finishing t
    committed: p steps, each over all open tasks.
 
 Tasks are committed in one global order and appended to the members' sequences in that
-order, so the plan cannot deadlock in the simulator's plan mode (see ``hungarian``).
+order, so the plan cannot deadlock in the simulator's plan mode (see ``coalition``).
 Deterministic: the seed is recorded in ``Plan.info`` only. No options.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
-from .hungarian import CoalitionTimeline, check_seed
+from .coalition import CoalitionTimeline, check_seed
 
 
 @register("mmfa")
@@ -55,7 +55,7 @@ class MaxMinFairnessPlanner(OfflinePlanner):
                 back = tl.return_times(j)
                 own_finish = arr + dur[j] + back          # (n,) inf for dead UAVs
                 members = tl.greedy_coalition(j, own_finish)
-                end = float(arr[members].max()) + float(dur[j])
+                end = tl.start_of(j, members, arr) + float(dur[j])
                 member_finish = end + back[members]
                 others = np.delete(finish_now, members)
                 others = others[~np.isnan(others)]

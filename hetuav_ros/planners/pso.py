@@ -34,8 +34,9 @@ from pymoo.optimize import minimize
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
+from .coalition import check_seed
 from .decoding import (EXACT_SIZE, Decoder, OrderFitness, budget_termination, check_budget_int, check_prob,
-                       check_start, check_time_limit, keys_from_order, order_from_keys, seed_orders,
+                       check_time_limit, keys_from_order, order_from_keys, seed_orders,
                        solve_exactly)
 
 
@@ -94,8 +95,7 @@ class PsoPlanner(OfflinePlanner):
                 "max_velocity_rate": self.max_velocity_rate}
 
     def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
-        seed = check_budget_int("seed", seed, 0)
-        check_start(instance, start)
+        seed = check_seed(seed)
         t0 = time.perf_counter()
         decoder = Decoder(instance, start)
         fitness = OrderFitness(decoder, start)
