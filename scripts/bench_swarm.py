@@ -54,7 +54,8 @@ def loads_torch(pid: int) -> bool:
 
 
 def run_one(out: Path, scenario: str, seed: int, mode: str, time_scale: float, planner: str,
-            planner_options: dict | None = None) -> dict:
+            planner_options: dict | None = None, swarm_options: dict | None = None) -> dict:
+    """One mission, measured. ``swarm_options``: more ``Swarm`` arguments (``transport="zenoh"``, ...)."""
     inst = generate_scenario(scenario, seed)
     out.mkdir(parents=True, exist_ok=True)
     save_instance(inst, out / "instance.json")
@@ -67,7 +68,8 @@ def run_one(out: Path, scenario: str, seed: int, mode: str, time_scale: float, p
 
     with Swarm(out, out / "instance.json", inst.n, run_id=uuid.uuid4().hex[:12], seed=seed, planner=planner,
                planner_options=planner_options,
-               time_mode=mode, time_scale=time_scale, log_level="warning", discovery_timeout=180) as swarm:
+               time_mode=mode, time_scale=time_scale, log_level="warning", discovery_timeout=180,
+               **(swarm_options or {})) as swarm:
         def sample() -> None:
             while not stop.is_set():
                 st = swarm.latest_status()
@@ -94,7 +96,7 @@ def run_one(out: Path, scenario: str, seed: int, mode: str, time_scale: float, p
     pss = sorted(v[1] for v in peaks.values())
     m = s.get("metrics", {})
     return {
-        "scenario": scenario, "seed": seed, "n": inst.n, "mode": mode,
+        "scenario": scenario, "seed": seed, "n": inst.n, "mode": mode, "transport": swarm.transport,
         "time_scale": time_scale if mode == "free" else None, "planner": planner,
         "exit_code": result.exit_code, "mission_complete": s.get("mission_complete"),
         "discovery_from_launch_s": round(t_running[0] - t_launch, 2) if t_running else None,
@@ -104,6 +106,7 @@ def run_one(out: Path, scenario: str, seed: int, mode: str, time_scale: float, p
         "uav_pss_mb": {"max": round(pss[-1] / 1024, 1), "median": round(pss[len(pss) // 2] / 1024, 1)} if pss else None,
         "torch_in_uav_processes": len(torch_seen),
         "latency_free_to_received_ms": dep.get("latency_free_to_received_ms"),
+        "ticket_round_trip_ms": dep.get("ticket_round_trip_ms"),
         "failures_noticed": dep.get("failures_noticed"), "not_discovered": dep.get("not_discovered"),
         "decisions": dep.get("decisions"), "rejected_decisions": dep.get("rejected_decisions"),
         "cct_mismatch": dep.get("cct", {}).get("mismatch"),

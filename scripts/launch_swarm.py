@@ -1,12 +1,19 @@
 #!/usr/bin/env python3
-"""Fly one decentralised mission: a world_sim process and one uav_node process per UAV (ROS 2).
+"""Fly one decentralised mission: a world-simulator process and one process per UAV (ROS 2 or Zenoh).
 
     .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --record out/swarm/S2.rrd
     .venv/bin/python scripts/launch_swarm.py inst.json --planner greedy --time-mode free --time-scale 5
     .venv/bin/python scripts/launch_swarm.py --scenario S1 --seed 3 --kill uav_3@5.0 --kill uav_5@9
     .venv/bin/python scripts/launch_swarm.py --scenario S4 --seed 0 --kill-fraction 0.3
+    .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --transport zenoh
+    .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --transport zenoh --zenoh-router
+    .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --transport mixed
 
-DDS stays on loopback (config/fastdds_loopback.xml) on a ROS domain id of its own. Writes
+--transport ros2 (default): DDS stays on loopback (config/fastdds_loopback.xml) on a ROS
+domain id of its own. zenoh: the same nodes over Zenoh, peers on tcp/127.0.0.1 with
+multicast scouting off (--zenoh-router: through a router the launcher starts;
+--zenoh-connect: clients of routers started by hand, docs/ZENOH.md). mixed: the world and
+the UAVs not in --ros2-uavs on Zenoh, the others on ROS 2, and a bridge between. Writes
 into --output (default out/swarm/<instance>/): instance.json, schedule.json (validated),
 metrics.json (metrics, verdict, deployment measurements), logs/ (one log per process) and,
 with --record, the merged Rerun recording. Prints the metrics table.
@@ -21,6 +28,7 @@ Fast DDS shared-memory files are cleaned in every case.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import signal
 import sys
@@ -71,11 +79,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", metavar="RRD", help="write the mission's Rerun recording here (one file)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder (default out/swarm/<instance name>)")
     p.add_argument("--domain-id", type=int, help="ROS domain id (default: a free-looking one in 101..199)")
+    p.add_argument("--transport", choices=("ros2", "zenoh", "mixed"), default="ros2",
+                   help="ros2: every node on ROS 2 / DDS; zenoh: every node on Zenoh; mixed: the world and the "
+                        "UAVs not in --ros2-uavs on Zenoh, those on ROS 2, with a bridge (default ros2)")
+    p.add_argument("--zenoh-router", action="store_true",
+                   help="start a Zenoh router (on tcp/127.0.0.1) and run every Zenoh node as its client")
+    p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="run every Zenoh node as a client of the router at ENDPOINT, e.g. tcp/10.0.0.1:7447 "
+                        "(started by hand; repeatable)")
+    p.add_argument("--ros2-uavs", metavar="IDS",
+                   help="--transport mixed: comma-separated ids of the UAVs on ROS 2 (default: the even ones)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the whole run, s (default 900)")
     p.add_argument("--discovery-timeout", type=float, default=120.0, help="seconds to wait for every node")
-    p.add_argument("--death-grace", type=float, default=0.45, metavar="S",
-                   help="seconds a UAV's lost liveliness must last before it is failed (default 0.45; raise it on "
-                        "an overloaded machine, where a starved process can miss its 0.5 s lease)")
+    p.add_argument("--death-grace", type=float, metavar="S",
+                   help="seconds a UAV's lost liveliness must last before it is failed (default 0.45 with DDS, "
+                        "where a starved process can miss its 0.5 s lease: raise it on an overloaded machine; "
+                        "0 with --transport zenoh, whose tokens go only when a process's links close)")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.add_argument("--json", action="store_true", help="print metrics.json instead of the tables")
     return p
@@ -127,6 +146,24 @@ def kill_plan(args, n: int):
     return sorted(kills, key=lambda k: k.t)
 
 
+def ros2_uav_ids(args, n: int) -> list[int] | None:
+    if args.transport == "ros2" and (args.zenoh_router or args.zenoh_connect):
+        raise Usage("--zenoh-router / --zenoh-connect need --transport zenoh or mixed")
+    if args.zenoh_router and args.zenoh_connect:
+        raise Usage("give --zenoh-router (a router started here) or --zenoh-connect (routers elsewhere), not both")
+    if args.ros2_uavs is None:
+        return None
+    if args.transport != "mixed":
+        raise Usage("--ros2-uavs needs --transport mixed")
+    try:
+        ids = sorted({int(x) for x in args.ros2_uavs.split(",") if x.strip()})
+    except ValueError:
+        raise Usage(f"--ros2-uavs = {args.ros2_uavs!r}: expected comma-separated UAV ids, e.g. 0,2,4") from None
+    if any(not 0 <= u < n for u in ids):
+        raise Usage(f"--ros2-uavs = {args.ros2_uavs!r}: UAV ids are 0..{n - 1}")
+    return ids
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from hetuav_ros.core.config import Perturbation, SimConfig
@@ -146,6 +183,9 @@ def main(argv=None) -> int:
     SimConfig(**sim)
     planner, options = choose_planner(args)
     kills = kill_plan(args, instance.n)
+    ros2_uavs = ros2_uav_ids(args, instance.n)
+    if args.transport != "ros2" and importlib.util.find_spec("zenoh") is None:
+        raise Usage(f"--transport {args.transport} needs eclipse-zenoh: bash scripts/setup_env.sh zenoh")
     record = Path(args.record).resolve() if args.record else None
     if record is not None:
         from hetuav_ros.viz.recording import _rerun
@@ -159,7 +199,8 @@ def main(argv=None) -> int:
     save_instance(instance, out / "instance.json")
     run_id = uuid.uuid4().hex[:12]
     recording_id = str(uuid.uuid4()) if record else ""
-    print(f"[{PROG}] {name}: {instance.n} UAV processes + world_sim, planner {planner}, {args.time_mode}"
+    print(f"[{PROG}] {name}: {instance.n} UAV processes + world_sim over {args.transport}, planner {planner}, "
+          f"{args.time_mode}"
           + (f" x{args.time_scale:g}" if args.time_mode == "free" else "")
           + (f", kills: {', '.join(f'uav_{k.uav}@{k.t:g}' for k in kills)}" if kills else ""), file=sys.stderr)
 
@@ -172,7 +213,8 @@ def main(argv=None) -> int:
                planner_options=options, sim_config=sim, perturbation=pert.to_dict(), time_mode=args.time_mode,
                time_scale=args.time_scale, kills=kills, record=str(record) if record else None,
                recording_id=recording_id, domain_id=args.domain_id, log_level=args.log_level,
-               discovery_timeout=args.discovery_timeout, death_grace=args.death_grace) as swarm:
+               discovery_timeout=args.discovery_timeout, death_grace=args.death_grace, transport=args.transport,
+               zenoh_router=args.zenoh_router, zenoh_connect=args.zenoh_connect, ros2_uavs=ros2_uavs) as swarm:
         swarm.start()
         try:
             result = swarm.wait(args.timeout)
@@ -187,6 +229,9 @@ def main(argv=None) -> int:
     summary["kills"] = result.kills
     summary["processes"] = {"started_s": round(result.started_s, 3), "uav_exit_codes": {
         f"uav_{u}": c for u, c in result.uav_exit_codes.items()}}
+    summary["transport"] = {"kind": args.transport, "zenoh_router": args.zenoh_router,
+                            "zenoh_connect": args.zenoh_connect,
+                            "ros2_uavs": sorted(swarm.ros2_uavs) if args.transport == "mixed" else None}
     if record is not None:
         from hetuav_ros.viz.recording import merge_recordings, verify_recording
 

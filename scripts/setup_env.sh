@@ -25,6 +25,7 @@ REQUIREMENTS=(
     baselines
     viz
     ros
+    zenoh
 )
 
 log() { echo "[setup_env] $*"; }

@@ -1,14 +1,31 @@
 """Start, watch and always clean up the processes of one decentralised mission.
 
-``Swarm`` starts one ``world_sim`` process and one ``uav_node`` process per UAV (``python -m``,
-so no install step is needed), each confined to loopback by the project's Fast DDS profile
-on a domain id of its own, with its output in ``<out>/logs/``. It follows the world's
-progress lines, SIGKILLs the UAVs of the kill plan when the simulation clock passes their
-time, and at the end (or on any error, Ctrl-C or SIGTERM) stops every process it started
-(SIGTERM, then SIGKILL), waits for them, and runs ``fastdds shm clean``.
-Children also get SIGTERM if the launcher itself dies (Linux ``PR_SET_PDEATHSIG``).
+``Swarm`` starts one world-simulator process and one UAV process per UAV (``python -m``,
+so no install step is needed), with their output in ``<out>/logs/``, over one of three
+transports:
 
-No rclpy import here: the launcher is not a DDS participant.
+- ``ros2``: ``world_sim`` and ``uav_node`` (ROS 2), confined to loopback by the project's
+  Fast DDS profile on a domain id of its own;
+- ``zenoh``: the same roles over Zenoh (``zenoh_nodes world|uav``). Peer mode by default:
+  the world listens on ``tcp/127.0.0.1:<free port>``, every UAV listens on
+  ``tcp/127.0.0.1:0`` and connects to it (then meets the others by gossip); multicast
+  scouting off. With ``zenoh_router`` the launcher also starts a Zenoh router and every
+  node is its client; with ``zenoh_connect`` the nodes are clients of routers started
+  elsewhere (by hand, on other hosts);
+- ``mixed``: the world and the UAVs not in ``ros2_uavs`` on Zenoh, the UAVs in
+  ``ros2_uavs`` (default: the even ids) on ROS 2, and one bridge process
+  (``transport.bridge``) that relays the shared topics and liveliness between the two.
+
+``place`` (optional) says where each process runs (a command prefix such as ``ip netns
+exec NS``, and its own Zenoh endpoints): the multi-host test puts the processes in network
+namespaces with it. It follows the world's progress lines, SIGKILLs the UAVs of the kill
+plan when the simulation clock passes their time, and at the end (or on any error, Ctrl-C
+or SIGTERM) stops every process it started (SIGTERM, then SIGKILL), waits for them, and
+runs ``fastdds shm clean`` when DDS was used. Children also get SIGTERM if the launcher
+itself dies (Linux ``PR_SET_PDEATHSIG``).
+
+No rclpy or zenoh import here: the launcher is neither a DDS participant nor a Zenoh
+session. Parameters files are JSON (which ROS 2 reads as YAML), so no PyYAML is needed.
 """
 
 from __future__ import annotations
@@ -24,11 +41,16 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
-from ..core.errors import InputError
+from ..core.errors import HetuavError, InputError
 from ..transport.dds import clean_shm, dds_environment, pick_domain_id
+from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX
+
+TRANSPORTS = ("ros2", "zenoh", "mixed")
+WORLD, ROUTER, BRIDGE = "world_sim", "zenoh_router", "bridge"
+"""Process names besides ``uav_<id>`` (log files ``logs/<name>.log``)."""
 
 log = logging.getLogger("hetuav.launch")
 
@@ -56,6 +78,24 @@ class Kill:
         if not (t >= 0 and t < float("inf")):
             raise InputError("--kill", text, "the time must be a finite number >= 0")
         return Kill(u, t)
+
+
+class DeploymentError(HetuavError):
+    """A process the mission needs (the Zenoh router, the bridge) stopped before the mission ended."""
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where one process runs: a command prefix, and Zenoh settings that replace the mission's.
+
+    E.g. ``Placement(("ip", "netns", "exec", "ns1"), zenoh_mode="client",
+    zenoh_connect=("tcp/10.99.1.1:7447",))``. ``None`` keeps the mission's setting.
+    """
+
+    prefix: tuple[str, ...] = ()
+    zenoh_mode: str | None = None
+    zenoh_listen: tuple[str, ...] | None = None
+    zenoh_connect: tuple[str, ...] | None = None
 
 
 @dataclass
@@ -87,9 +127,26 @@ class Swarm:
                  sim_config: dict | None = None, perturbation: dict | None = None, time_mode: str = "lockstep",
                  time_scale: float = 10.0, kills: list[Kill] = (), record: str | None = None,
                  recording_id: str = "", domain_id: int | None = None, log_level: str = "info",
-                 discovery_timeout: float = 120.0, decision_timeout: float = 10.0, death_grace: float = 0.45,
-                 python: str = sys.executable,
-                 echo_status: bool = False):
+                 discovery_timeout: float = 120.0, decision_timeout: float = 10.0, death_grace: float | None = None,
+                 python: str = sys.executable, echo_status: bool = False, transport: str = "ros2",
+                 zenoh_router: bool = False, zenoh_connect: list[str] = (), ros2_uavs: list[int] | None = None,
+                 place: Callable[[str], Placement] | None = None):
+        if transport not in TRANSPORTS:
+            raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
+        if transport == "ros2" and (zenoh_router or zenoh_connect):
+            raise InputError("--zenoh-router / --zenoh-connect", transport, "need --transport zenoh or mixed")
+        if zenoh_router and zenoh_connect:
+            raise InputError("--zenoh-connect", list(zenoh_connect), "give it or --zenoh-router, not both")
+        self.transport = transport
+        self.ros2_uavs = set(range(0, n, 2) if ros2_uavs is None else ros2_uavs) if transport == "mixed" else (
+            set(range(n)) if transport == "ros2" else set())
+        self.zenoh_router, self.zenoh_connect = zenoh_router, list(zenoh_connect)
+        self.place = place or (lambda name: Placement())
+        self.zenoh_port = 0
+        if death_grace is None:
+            # A lost DDS lease can be a starved process that recovers; a Zenoh token is lost
+            # only when the process's links close (it died), so no grace is needed there.
+            death_grace = 0.0 if transport == "zenoh" else 0.45
         self.out = Path(out_dir)
         self.logs = self.out / "logs"
         self.instance_path = Path(instance_path).resolve()
@@ -111,6 +168,8 @@ class Swarm:
                              "status": True}
         self.world: subprocess.Popen | None = None
         self.uavs: dict[int, subprocess.Popen] = {}
+        self.helpers: dict[str, subprocess.Popen] = {}
+        """The Zenoh router and the bridge, when started."""
         self._files: list[Any] = []
         self.status: dict[str, Any] = {}
         self._status_lock = threading.Lock()
@@ -127,20 +186,75 @@ class Swarm:
         self.close()
 
     def _params_file(self, name: str, params: dict[str, Any]) -> Path:
-        import yaml  # PyYAML comes with the ROS wheels
-
-        path = self.logs / f"{name}.params.yaml"
-        path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=True))
+        path = self.logs / f"{name}.params.json"  # JSON is YAML: rclpy reads it too
+        path.write_text(json.dumps({"/**": {"ros__parameters": params}}, indent=1, sort_keys=True) + "\n")
         return path
 
-    def _spawn(self, module: str, name: str, params_file: Path, extra: list[str], stdout) -> subprocess.Popen:
+    def uses_dds(self) -> bool:
+        return self.transport != "zenoh"
+
+    def on_zenoh(self, name: str) -> bool:
+        """Whether process ``name`` (world_sim, uav_<id>) runs on Zenoh."""
+        if name == WORLD:
+            return self.transport != "ros2"
+        return int(name.rsplit("_", 1)[1]) not in self.ros2_uavs
+
+    def zenoh_endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.zenoh_port}"
+
+    def zenoh_params(self, name: str) -> list[str]:
+        """``-p`` arguments of a Zenoh process: mode and endpoints (module docstring), then ``place``'s."""
+        if self.zenoh_router or self.zenoh_connect:
+            mode, listen = "client", []
+            connect = self.zenoh_connect or [self.zenoh_endpoint()]
+        elif name == WORLD:
+            mode, listen, connect = "peer", [self.zenoh_endpoint()], []
+        else:
+            mode, listen, connect = "peer", [], [self.zenoh_endpoint()]
+        where = self.place(name)
+        mode = where.zenoh_mode or mode
+        listen = list(where.zenoh_listen) if where.zenoh_listen is not None else listen
+        connect = list(where.zenoh_connect) if where.zenoh_connect is not None else connect
+        return ["-p", f"zenoh_mode:={mode}", "-p", f"zenoh_listen:={','.join(listen)}",
+                "-p", f"zenoh_connect:={','.join(connect)}"]
+
+    def _spawn(self, name: str, args: list[str], stdout=None, dds: bool = True) -> subprocess.Popen:
         err = open(self.logs / f"{name}.log", "wb")
         self._files.append(err)
-        cmd = [self.python, "-m", module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file),
-               *extra]
-        env = dds_environment(self.domain_id, log_dir=self.logs / "ros", base=os.environ.copy())
+        cmd = [*self.place(name).prefix, self.python, "-m", *args]
+        if dds:
+            env = dds_environment(self.domain_id, log_dir=self.logs / "ros", base=os.environ.copy())
+        else:
+            env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         return subprocess.Popen(cmd, stdout=stdout if stdout is not None else err, stderr=err, stdin=subprocess.DEVNULL,
                                 env=env, start_new_session=True, preexec_fn=_pdeathsig)
+
+    def _spawn_node(self, name: str, role: str, params_file: Path, extra: list[str], stdout=None) -> subprocess.Popen:
+        """``world_sim`` / ``uav_node`` (ROS 2) or ``zenoh_nodes world|uav``, by the mission's transport."""
+        if self.on_zenoh(name):
+            args = ["hetuav_ros.ros.zenoh_nodes", role, "--params-file", str(params_file), *extra,
+                    *self.zenoh_params(name)]
+            return self._spawn(name, args, stdout, dds=False)
+        module = "hetuav_ros.ros.world_sim" if role == "world" else "hetuav_ros.ros.uav_node"
+        args = [module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file), *extra]
+        return self._spawn(name, args, stdout)
+
+    def _start_helpers(self) -> None:
+        """The Zenoh router (``zenoh_router``) and the ROS 2 <-> Zenoh bridge (mixed), before the nodes."""
+        if self.transport == "ros2":
+            return
+        if not self.zenoh_connect:
+            self.zenoh_port = free_tcp_port()
+        if self.zenoh_router:
+            listen = self.place(ROUTER).zenoh_listen or (self.zenoh_endpoint(),)
+            self.helpers[ROUTER] = self._spawn(ROUTER, ["hetuav_ros.ros.zenoh_nodes", "router", "--listen",
+                                                        ",".join(listen)], dds=False)
+        if self.transport == "mixed":
+            names = ["world"] + [f"uav_{u}" for u in range(self.n)]  # the agents' liveliness names
+            ros2_names = [f"uav_{u}" for u in sorted(self.ros2_uavs)]
+            args = ["hetuav_ros.transport.bridge", "-p", f"names:={','.join(names)}",
+                    "-p", f"ros2_names:={','.join(ros2_names)}", *self.zenoh_params(BRIDGE)]
+            self.helpers[BRIDGE] = self._spawn(BRIDGE, args)
 
     def part(self, role: str) -> str:
         from ..viz.recording import part_path
@@ -154,19 +268,22 @@ class Swarm:
         world_params = dict(self.world_params)
         if self.record:
             world_params["record"] = self.part("world")
-        self.world = self._spawn("hetuav_ros.ros.world_sim", "world_sim", self._params_file("world_sim", world_params),
-                                 [], subprocess.PIPE)
+        self._start_helpers()
+        self.world = self._spawn_node(WORLD, "world", self._params_file(WORLD, world_params), [], subprocess.PIPE)
         common = self._params_file("uav", self.uav_params)
         for u in range(self.n):
             extra = ["-p", f"uav:={u}"]
             if self.record:
                 extra += ["-p", f"record:={self.part(f'uav_{u}')}"]
-            self.uavs[u] = self._spawn("hetuav_ros.ros.uav_node", f"uav_{u}", common, extra, None)
+            self.uavs[u] = self._spawn_node(f"uav_{u}", "uav", common, extra)
         self.started_s = time.monotonic() - t0
         self._reader = threading.Thread(target=self._read_world, name="world-status", daemon=True)
         self._reader.start()
-        log.info("started world_sim and %d uav_node processes in %.2f s (ROS domain %d)", self.n, self.started_s,
-                 self.domain_id)
+        zenoh = (f"Zenoh {'clients of ' if self.zenoh_router or self.zenoh_connect else 'peers, seed '}"
+                 f"{', '.join(self.zenoh_connect) or self.zenoh_endpoint()}")
+        where = {"ros2": f"ROS domain {self.domain_id}", "zenoh": zenoh,
+                 "mixed": f"ROS domain {self.domain_id} + {zenoh}, bridged"}[self.transport]
+        log.info("started the world and %d UAV processes in %.2f s (%s)", self.n, self.started_s, where)
 
     def _read_world(self) -> None:
         assert self.world is not None and self.world.stdout is not None
@@ -199,6 +316,10 @@ class Swarm:
         while self.world.poll() is None:
             if time.monotonic() - t0 > timeout:
                 raise TimeoutError(f"mission not over after {timeout:.0f} s wall (last status {self.latest_status()})")
+            for name, helper in self.helpers.items():
+                if helper.poll() is not None:
+                    raise DeploymentError(f"{name} exited with status {helper.returncode} before the mission ended; "
+                                          f"see {self.logs / (name + '.log')}")
             st = self.latest_status()
             if st.get("phase") == "running":
                 while todo and float(st.get("t", 0.0)) >= todo[0].t:
@@ -236,7 +357,7 @@ class Swarm:
         if self._closed:
             return
         self._closed = True
-        procs = [p for p in [self.world, *self.uavs.values()] if p is not None]
+        procs = [p for p in [self.world, *self.uavs.values(), *self.helpers.values()] if p is not None]
         for p in procs:
             if p.poll() is None:
                 try:
@@ -259,4 +380,5 @@ class Swarm:
             self._reader.join(timeout=2)
         for f in self._files:
             f.close()
-        clean_shm()
+        if self.uses_dds():
+            clean_shm()

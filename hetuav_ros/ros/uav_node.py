@@ -26,7 +26,8 @@ log_level      string   debug, info, warning, error (default info)
 
 The node follows the simulation clock (``use_sim_time``). It imports no torch: the policy
 runs on its numpy inference path. Exit status: 0 when the mission ended, 1 when the world
-simulator was lost, 2 on bad parameters.
+simulator was lost, 2 on bad parameters. The same UAV over Zenoh, with the same parameters:
+``python -m hetuav_ros.ros.zenoh_nodes uav ...`` (``roles.UavRole`` is what both run).
 """
 
 from __future__ import annotations
@@ -38,59 +39,23 @@ from rclpy.parameter import Parameter
 
 from ..core.errors import HetuavError
 from ..transport import ros2
-from .common import MissionSpec, parse_json_param, run_loop, setup_logging
-from .uav_agent import UavAgent
-
-SPIN_PERIOD = 0.02
-"""Seconds the loop waits for a message before ticking (hellos, barrier timeouts)."""
+from .roles import UAV_PARAMETERS, UavRole
 
 
 class UavNode(Node):
-    """The ROS 2 node of one UAV: parameters in, ``UavAgent`` on a ``RosTransport`` inside."""
+    """The ROS 2 node of one UAV: parameters in, ``UavRole`` (``UavAgent`` on a ``RosTransport``) inside."""
 
     def __init__(self, context=None, executor=None):
         overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, True)]
         # The name is fixed before the parameters are read; rename with --ros-args -r __node:=uav_3.
         super().__init__("uav", context=context, start_parameter_services=False, enable_rosout=False,
                          parameter_overrides=overrides)
-        p = self._declare_all()
-        self.log = setup_logging(f"uav_{p['uav']}", p["log_level"])
-        spec = MissionSpec(run_id=p["run_id"], instance_path=p["instance"], scenario=p["scenario"],
-                           instance_seed=p["instance_seed"], seed=p["seed"],
-                           sim=parse_json_param("sim_config", p["sim_config"]))
-        if not spec.run_id:
-            raise HetuavError("parameter run_id is required")
-        instance = spec.instance()
-        from ..planners import get_planner
-
-        planner = get_planner(p["planner"], **parse_json_param("planner_options", p["planner_options"]))
-        self.recorder = None
-        if p["record"]:
-            from ..viz.recording import MissionRecorder
-
-            self.recorder = MissionRecorder(p["record"], recording_id=p["recording_id"] or None,
-                                            role=f"uav_{p['uav']}")
-        self.transport = ros2.RosTransport(self, executor)
-        self.agent = UavAgent(self.transport, instance, p["uav"], planner, run=spec.run_id, seed=spec.seed,
-                              config=spec.sim_config(), logger=self.log, recorder=self.recorder)
-        self.log.info("up: %s, planner %s, %d UAVs, %d tasks", instance.name or "instance", planner.name,
-                      instance.n, instance.p)
-
-    def _declare_all(self) -> dict:
-        spec = {"uav": -1, "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0,
-                "planner": "greedy", "planner_options": "{}", "sim_config": "{}", "record": "",
-                "recording_id": "", "log_level": "info"}
-        values = {}
-        for name, default in spec.items():
-            values[name] = self.declare_parameter(name, default).value
-        if values["uav"] < 0:
-            raise HetuavError("parameter uav is required (e.g. --ros-args -p uav:=3)")
-        return values
+        params = {name: self.declare_parameter(name, default).value for name, default in UAV_PARAMETERS.items()}
+        self.role = UavRole(params, ros2.RosTransport(self, executor))
+        self.log, self.agent, self.transport = self.role.log, self.role.agent, self.role.transport
 
     def close(self) -> None:
-        if self.recorder is not None:
-            self.recorder.close()
-        self.transport.close()
+        self.role.close()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -105,11 +70,7 @@ def main(args: list[str] | None = None) -> int:
         executor = ros2.new_executor(context=context)
         node = UavNode(context=context, executor=executor)
         executor.add_node(node)
-        agent = node.agent
-        run_loop(lambda timeout: executor.spin_once(timeout_sec=timeout), agent.tick, lambda: agent.finished,
-                 SPIN_PERIOD)
-        node.log.info("done (%s): %s", agent.outcome, agent.stats())
-        return 0 if agent.outcome not in ("world lost", "world silent") else 1
+        return node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
     except HetuavError as e:
         sys.stderr.write(f"uav_node: error: {e}\n")
         return 2

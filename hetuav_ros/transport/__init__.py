@@ -3,8 +3,10 @@ share the simulation clock.
 
 ``base.Transport`` is the seam the agents (``hetuav_ros.ros.uav_agent``,
 ``hetuav_ros.ros.world_agent``) are written against; ``base.InProcessBus`` implements it in
-memory (tests, one-process runs), ``ros2.RosTransport`` over ROS 2 / Fast DDS. A Zenoh
-transport implements the same class. ``dds`` sets up the loopback-only DDS environment.
+memory (tests, one-process runs), ``ros2.RosTransport`` over ROS 2 / Fast DDS,
+``zenoh.ZenohTransport`` over eclipse-zenoh (configs from ``zenoh_config``, the one place
+they are built). ``bridge`` relays between ROS 2 and Zenoh. ``dds`` sets up the
+loopback-only DDS environment. Only ``base`` is imported here: rclpy and zenoh are optional.
 """
 
 from .base import TOPIC_BROADCAST, TOPIC_WORLD, InProcessBus, Transport

@@ -1,0 +1,197 @@
+"""The two roles of a mission process, whatever the middleware: a UAV and the world simulator.
+
+A role takes its parameters (a dict, names and defaults below) and a ``Transport``, builds
+its agent, runs the loop and says how the process exits. The ROS 2 nodes
+(``uav_node.UavNode``, ``world_sim.WorldSimNode``) declare these parameters the ROS 2 way
+and hand a ``RosTransport`` in; the Zenoh nodes (``zenoh_nodes``) read the same parameters
+from the same command line and hand a ``ZenohTransport`` in. No rclpy, no zenoh import.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from ..core.errors import HetuavError
+from ..core.schedule import write_atomic
+from ..core.validate import validate_schedule
+from ..transport.base import Transport
+from .common import STATUS_PREFIX, MissionSpec, parse_json_param, perturbation_from, run_loop, setup_logging
+from .uav_agent import UavAgent
+from .world_agent import FREE, LOCKSTEP, WorldAgent
+
+UAV_PARAMETERS: dict[str, Any] = {
+    "uav": -1, "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "planner": "greedy",
+    "planner_options": "{}", "sim_config": "{}", "record": "", "recording_id": "", "log_level": "info"}
+"""A UAV process's parameters and their defaults (meanings: ``uav_node``'s docstring)."""
+WORLD_PARAMETERS: dict[str, Any] = {
+    "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "sim_config": "{}",
+    "perturbation": "{}", "time_mode": LOCKSTEP, "time_scale": 10.0, "planner": "greedy", "planner_options": "{}",
+    "output_dir": "", "record": "", "recording_id": "", "discovery_timeout": 120.0, "decision_timeout": 10.0,
+    "death_grace": 0.45, "status": False, "log_level": "info"}
+"""The world process's parameters and their defaults (meanings: ``world_sim``'s docstring)."""
+
+UAV_SPIN_PERIOD = 0.02
+"""Seconds a UAV waits for a message before ticking (hellos, barrier timeouts)."""
+WORLD_SPIN_PERIOD = 0.002
+"""Seconds the world waits for a message before ticking (clock pacing needs a fine grain)."""
+EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
+
+SpinOnce = Callable[[float], None]
+
+
+def _spec(p: dict[str, Any]) -> MissionSpec:
+    spec = MissionSpec(run_id=p["run_id"], instance_path=p["instance"], scenario=p["scenario"],
+                       instance_seed=p["instance_seed"], seed=p["seed"],
+                       sim=parse_json_param("sim_config", p["sim_config"]))
+    if not spec.run_id:
+        raise HetuavError("parameter run_id is required")
+    return spec
+
+
+class UavRole:
+    """One UAV: ``UavAgent`` on ``transport``, built from ``UAV_PARAMETERS``-shaped ``params``."""
+
+    def __init__(self, params: dict[str, Any], transport: Transport):
+        p = params
+        if p["uav"] < 0:
+            raise HetuavError("parameter uav is required (e.g. -p uav:=3)")
+        self.log = setup_logging(f"uav_{p['uav']}", p["log_level"])
+        spec = _spec(p)
+        instance = spec.instance()
+        from ..planners import get_planner
+
+        planner = get_planner(p["planner"], **parse_json_param("planner_options", p["planner_options"]))
+        self.recorder = None
+        if p["record"]:
+            from ..viz.recording import MissionRecorder
+
+            self.recorder = MissionRecorder(p["record"], recording_id=p["recording_id"] or None,
+                                            role=f"uav_{p['uav']}")
+        self.transport = transport
+        self.agent = UavAgent(transport, instance, p["uav"], planner, run=spec.run_id, seed=spec.seed,
+                              config=spec.sim_config(), logger=self.log, recorder=self.recorder)
+        self.log.info("up: %s, planner %s, %d UAVs, %d tasks", instance.name or "instance", planner.name,
+                      instance.n, instance.p)
+
+    def run(self, spin_once: SpinOnce) -> int:
+        """Until the mission ends: 0, or 1 when the world simulator was lost."""
+        agent = self.agent
+        run_loop(spin_once, agent.tick, lambda: agent.finished, UAV_SPIN_PERIOD)
+        self.log.info("done (%s): %s", agent.outcome, agent.stats())
+        return 0 if agent.outcome not in ("world lost", "world silent") else 1
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        self.transport.close()
+
+
+class WorldRole:
+    """The world simulator: ``WorldAgent`` on ``transport``, built from ``WORLD_PARAMETERS``-shaped ``params``."""
+
+    def __init__(self, params: dict[str, Any], transport: Transport):
+        p = self.params = params
+        self.log = setup_logging("world", p["log_level"])
+        spec = _spec(p)
+        if p["time_mode"] not in (LOCKSTEP, FREE):
+            raise HetuavError(f"parameter time_mode = {p['time_mode']!r}: expected lockstep or free")
+        self.instance = spec.instance()
+        self.recorder = None
+        if p["record"]:
+            from ..viz.recording import MissionRecorder
+
+            self.recorder = MissionRecorder(p["record"], recording_id=p["recording_id"] or None, role="world")
+        planner_info = {"name": p["planner"], "kind": "online",
+                        "settings": parse_json_param("planner_options", p["planner_options"])}
+        self.transport = transport
+        self.last_status = 0.0
+        self.agent = WorldAgent(
+            transport, self.instance, run=spec.run_id, seed=spec.seed, config=spec.sim_config(),
+            perturbation=perturbation_from(parse_json_param("perturbation", p["perturbation"])),
+            mode=p["time_mode"], time_scale=float(p["time_scale"]), planner_info=planner_info, logger=self.log,
+            recorder=self.recorder, discovery_timeout=float(p["discovery_timeout"]),
+            decision_timeout=float(p["decision_timeout"]), death_grace=float(p["death_grace"]))
+
+    def run(self, spin_once: SpinOnce) -> int:
+        """Until the mission ends; then the results. The exit status of ``world_sim``."""
+        agent = self.agent
+
+        def tick() -> None:
+            agent.tick()
+            self.status()
+
+        run_loop(spin_once, tick, lambda: agent.finished, WORLD_SPIN_PERIOD)
+        for _ in range(5):  # the final state again, for UAVs that were busy
+            agent.announce_end()
+            spin_once(0.02)
+        code = self.write_results()
+        self.status(force=True)
+        return code
+
+    # ---- progress and results
+    def status(self, force: bool = False) -> None:
+        if not self.params["status"]:
+            return
+        now = time.monotonic()
+        if not force and now - self.last_status < 0.02:
+            return
+        self.last_status = now
+        a = self.agent
+        line = {"phase": "done" if a.finished else a.phase, "t": round(float(a.clock_t), 6),
+                "alive": int(a.alive.sum()), "ready": int((a.alive & a.hello_ok).sum()),
+                "decisions": int(a.sim.decisions), "dead": sorted(int(u) for u in a.dead)}
+        if a.finished:
+            line.update(outcome=a.outcome, error=a.error)
+        sys.stdout.write(STATUS_PREFIX + json.dumps(line) + "\n")
+        sys.stdout.flush()
+
+    def write_results(self) -> int:
+        """Write schedule.json and metrics.json; return the exit status of the mission."""
+        a = self.agent
+        if a.schedule is None:
+            if self.params["output_dir"]:
+                folder = Path(self.params["output_dir"])
+                folder.mkdir(parents=True, exist_ok=True)
+                aborted = {"format": "hetuav.swarm_metrics", "version": 1, "run_id": a.run, "outcome": "aborted",
+                           "error": a.error, "mission_complete": False, "deployment": a.stats.to_dict(),
+                           "messages": a.msgs.to_dict()}
+                write_atomic(folder / "metrics.json", json.dumps(aborted, indent=2, allow_nan=False) + "\n")
+            return EXIT_ABORTED
+        problems = validate_schedule(self.instance, a.schedule)
+        summary = mission_summary(a, problems)
+        out = self.params["output_dir"]
+        if out:
+            folder = Path(out)
+            folder.mkdir(parents=True, exist_ok=True)
+            a.schedule.save(folder / "schedule.json")
+            write_atomic(folder / "metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        for line in problems:
+            self.log.error("schedule invalid: %s", line)
+        return EXIT_COMPLETE if summary["mission_complete"] else EXIT_INCOMPLETE
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        self.transport.close()
+
+
+def mission_summary(agent: WorldAgent, problems: list[str]) -> dict[str, Any]:
+    """metrics.json: the schedule's metrics, the mission's verdict, what the deployment measured."""
+    s = agent.schedule
+    statuses = [t.status for t in s.tasks]
+    complete = agent.outcome == "success" and "open" not in statuses and not problems
+    return {
+        "format": "hetuav.swarm_metrics", "version": 1,
+        "instance": s.instance_name, "run_id": agent.run, "outcome": agent.outcome,
+        "mission_complete": complete,
+        "tasks": {"done": statuses.count("done"), "uncoverable": statuses.count("failed"),
+                  "open": statuses.count("open")},
+        "schedule_valid": not problems, "schedule_problems": problems[:20],
+        "metrics": s.metrics,
+        "deployment": agent.stats.to_dict(),
+        "messages": agent.msgs.to_dict(),
+    }
