@@ -144,11 +144,28 @@ def _perturbation(args: argparse.Namespace):
         raise InputError(option, e.value, e.reason) from None
 
 
-def _planner(name: str, strategy: str | None):
+def _planner_options(pairs: list[str] | None) -> dict[str, Any]:
+    """``--planner-opt KEY=VALUE`` pairs; VALUE is JSON (``n_samples=10``, ``path="p.npz"``) or a bare string."""
+    options: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key.isidentifier():
+            raise CliError(f"--planner-opt = {pair!r}: expected KEY=VALUE, e.g. n_samples=10")
+        try:
+            options[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            options[key] = raw
+    return options
+
+
+def _planner(name: str, strategy: str | None, options: dict[str, Any] | None = None):
     from .planners import get_planner
 
+    options = dict(options or {})
+    if strategy is not None:
+        options["strategy"] = strategy
     try:
-        return get_planner(name) if strategy is None else get_planner(name, strategy=strategy)
+        return get_planner(name, **options)
     except ImportError as e:  # a planner whose optional dependency (torch, ortools...) is missing
         raise InputError("--planner", name, f"needs {e.name or e}, which is not installed "
                          "(see requirements/ and scripts/setup_env.sh)") from None
@@ -195,7 +212,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     instance = _instance_from_args(args)
     perturbation = _perturbation(args)
     config = SimConfig(cct=not args.no_cct)
-    planner = _planner(args.planner, args.strategy)
+    planner = _planner(args.planner, args.strategy, _planner_options(args.planner_opt))
 
     try:
         schedule = run_episode(instance, planner, seed=args.seed, config=config, perturbation=perturbation)
@@ -222,6 +239,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     for path in written:
         print(f"wrote {path}", file=info)
     return EXIT_OK
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Hand over to the trainer's own command line (hetuav_ros/policy/ppo.py)."""
+    import importlib.util
+    if importlib.util.find_spec("torch") is None:
+        raise CliError("train needs torch; run: bash scripts/setup_env.sh policy")
+    from .policy.ppo import main as train_main
+    return train_main(args.train_args)
 
 
 def _check_outputs(schedule_path: str | None, gantt_path: str | None) -> None:
@@ -582,6 +608,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance-seed", type=int, help="seed of the generated instance (default: --seed)")
     p.add_argument("--planner", default="greedy", help="planner name, see 'hetuav planners' (default greedy)")
     p.add_argument("--strategy", help="planner option 'strategy' (passed only when given)")
+    p.add_argument("--planner-opt", action="append", metavar="KEY=VALUE",
+                   help="a planner constructor option, VALUE as JSON (repeatable), e.g. n_samples=10")
     p.add_argument("--seed", type=int, default=0, help="episode seed: perturbations, planner randomness (default 0)")
     p.add_argument("--no-cct", action="store_true", help="switch the Cascaded Commitment Timeout off (ablation)")
     p.add_argument("--failure-prob", type=float, default=0.0, metavar="P",
@@ -617,6 +645,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_planners)
     from .bench.cli import add_bench_parser
     add_bench_parser(sub)
+    p = sub.add_parser("train", help="train the policy with PPO (see 'hetuav train --help')", add_help=False)
+    p.add_argument("train_args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_train)
     parser.commands = dict(sub.choices)  # type: ignore[attr-defined]
     return parser
 
@@ -629,7 +660,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``hetuav`` command line; return the exit status."""
     parser = build_parser()
     try:
-        args, extra = parser.parse_known_args(argv)
+        argv = list(sys.argv[1:] if argv is None else argv)
+        if argv[:1] == ["train"]:  # the trainer parses its own options (and --help)
+            args, extra = argparse.Namespace(func=cmd_train, train_args=argv[1:], command="train"), []
+        else:
+            args, extra = parser.parse_known_args(argv)
         if extra:  # reported by the subcommand's parser, so the hint names its --help
             parser.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as e:  # --help, --version, usage errors: argparse exits; main returns

@@ -26,6 +26,7 @@ REQUIREMENTS=(
     viz
     ros
     zenoh
+    policy
 )
 
 log() { echo "[setup_env] $*"; }

@@ -303,3 +303,25 @@ def test_simulate_reports_an_invalid_schedule_and_writes_nothing(tmp_path, capsy
     err = capsys.readouterr().err
     assert "invalid schedule" in err and "uav_0: made-up problem" in err
     assert not out.exists()
+
+
+def test_planner_options_reach_the_planner_and_bad_ones_are_one_line(capsys):
+    from hetuav_ros.cli import main as cli_main
+    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy", "--planner-opt", "join_first=false",
+                     "--json"]) == 0
+    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy", "--planner-opt", "nosuch=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nosuch" in err[0]
+    assert cli_main(["simulate", "--scenario", "S1", "--planner-opt", "novalue"]) == 2
+
+
+def test_train_hands_its_options_to_the_trainer(capsys):
+    import importlib.util
+
+    import pytest as _pytest
+    if importlib.util.find_spec("torch") is None:
+        _pytest.skip("torch is not installed: bash scripts/setup_env.sh policy")
+    from hetuav_ros.cli import main as cli_main
+    assert cli_main(["train", "--help"]) == 0
+    assert "--total-steps" in capsys.readouterr().out
+    assert cli_main(["train", "--bogus"]) == 2

@@ -1,0 +1,186 @@
+"""Recurrent PPO: GAE, reward credit, one update lowers the loss, a smoke run, resume."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+torch.set_num_threads(1)  # small tensors: extra threads only contend (2 shared cores)
+
+from hetuav_ros.core.errors import InputError  # noqa: E402
+from hetuav_ros.policy import ppo  # noqa: E402
+from hetuav_ros.policy.checkpoint import load_checkpoint  # noqa: E402
+from hetuav_ros.policy.network import ActorCritic, model_weights  # noqa: E402
+from hetuav_ros.policy.rollout import Decision, Episode, RolloutWorker  # noqa: E402
+
+SMALL = ["--d-model", "32", "--n-heads", "4", "--ff-hidden", "48"]
+
+
+def small_cfg(*extra):
+    return ppo.parse_args(SMALL + list(extra))
+
+
+def collect(cfg, decisions=200, seed=0, teacher=None):
+    torch.manual_seed(seed)
+    m = ActorCritic(cfg.model_config())
+    w = RolloutWorker(m.cfg, list(cfg.scenario_list), list(cfg.weight_list), seed, envs=4, teacher=teacher)
+    w.set_weights(model_weights(m))
+    return m, w.collect(decisions, -0.5)
+
+
+def test_gae_by_hand():
+    f = None
+    seq = [Decision(f, None, None, 0, 0.0, v, r) for v, r in ((1.0, 0.0), (2.0, -0.5), (0.5, -20.0))]
+    (sc, _, adv, ret), = ppo.compute_gae([Episode("S1", 0, [seq])], gamma=0.9, lam=0.8, reward_scale=0.1)
+    r = np.array([0.0, -0.05, -2.0])
+    v = np.array([1.0, 2.0, 0.5])
+    d2 = r[2] - v[2]
+    d1 = r[1] + 0.9 * v[2] - v[1]
+    d0 = r[0] + 0.9 * v[1] - v[0]
+    want = np.array([d0 + 0.72 * (d1 + 0.72 * d2), d1 + 0.72 * d2, d2])
+    np.testing.assert_allclose(adv, want)
+    np.testing.assert_allclose(ret, want + v)
+
+
+def test_rewards_credit_the_episode_reward_and_the_penalties():
+    cfg = small_cfg("--scenarios", "S1")
+    _, eps = collect(cfg, 150)
+    assert eps and all(e.seed < 1_000_000 for e in eps)
+    for e in eps:
+        R = -e.metrics["makespan"] - e.metrics["ability_wastage"]
+        n = len(e.sequences)
+        total = sum(d.reward for s in e.sequences for d in s)
+        np.testing.assert_allclose(total, n * R - 0.5 * e.metrics["rollbacks"], rtol=1e-9, atol=1e-9)
+        for s in e.sequences:
+            assert s, "every UAV decides at t = 0"
+            assert s[-1].reward <= R + 1e-9     # R (and maybe penalties) on the last decision
+            assert np.allclose(s[0].h, 0) and np.allclose(s[0].c, 0)  # fresh state at the episode start
+        assert e.decisions == e.metrics["decisions"]
+
+
+def test_test_set_seeds_are_refused():
+    cfg = small_cfg()
+    m = ActorCritic(cfg.model_config())
+    w = RolloutWorker(m.cfg, ["S1"], [1.0], 0, envs=1)
+    w.set_weights(model_weights(m))
+    with pytest.raises(ValueError, match="test-set"):
+        w.collect(0, 0.0, greedy=True, episodes=[("S1", 1_000_003)])
+
+
+def test_one_update_lowers_the_loss_on_a_fixed_batch():
+    cfg = small_cfg("--scenarios", "S1", "--learning-rate", "1e-3", "--minibatch-size", "100000")
+    model, eps = collect(cfg, 150)
+    chunks = ppo.make_chunks(ppo.compute_gae(eps, cfg.gamma, cfg.gae_lambda, cfg.reward_scale), cfg.seq_len)
+    mb = ppo.collate_chunks(chunks)
+    with torch.no_grad():
+        before, st = ppo.ppo_loss(model, mb, cfg)
+    assert abs(st["losses/approx_kl"]) < 1e-5   # numpy rollout log-probs = torch log-probs
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    ppo.optimise(model, opt, chunks, cfg, np.random.default_rng(0), ppo.ppo_loss, epochs=4)
+    with torch.no_grad():
+        after, _ = ppo.ppo_loss(model, mb, cfg)
+    assert after.item() < before.item()
+
+
+def test_imitation_lowers_cross_entropy():
+    cfg = small_cfg("--scenarios", "S1", "--learning-rate", "1e-3", "--minibatch-size", "100000")
+    model, eps = collect(cfg, 150, teacher="greedy")
+    chunks = ppo.make_chunks(ppo.compute_gae(eps, cfg.gamma, 1.0, cfg.reward_scale, use_values=False), cfg.seq_len)
+    mb = ppo.collate_chunks(chunks)
+    with torch.no_grad():
+        before = ppo.bc_loss(model, mb, cfg)[1]["losses/bc_ce"]
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
+    ppo.optimise(model, opt, chunks, cfg, np.random.default_rng(0), ppo.bc_loss, epochs=8)
+    with torch.no_grad():
+        after = ppo.bc_loss(model, mb, cfg)[1]["losses/bc_ce"]
+    assert after < before
+
+
+def test_minibatches_are_whole_chunks_of_one_scenario():
+    cfg = small_cfg("--scenarios", "S1,S2", "--seq-len", "2")
+    _, eps = collect(cfg, 200)
+    chunks = ppo.make_chunks(ppo.compute_gae(eps, 0.99, 0.95, 0.1), 2)
+    assert all(1 <= len(c[1]) <= 2 for c in chunks)
+    mbs = ppo.make_minibatches(chunks, 64, np.random.default_rng(0))
+    assert sum(len(mb) for mb in mbs) == len(chunks)
+    assert all(len({c[0] for c in mb}) == 1 for mb in mbs)
+
+
+def test_rollback_penalty_decays_from_start_to_end():
+    cfg = small_cfg()
+    vals = [ppo.rollback_penalty(cfg, u) for u in (0, 10, 100, 10_000)]
+    assert vals[0] == pytest.approx(-0.5) and vals[-1] == pytest.approx(-0.1, abs=1e-6)
+    assert vals == sorted(vals)
+
+
+def test_config_parsing():
+    cfg = ppo.parse_args(["--scenarios", "S1,S3", "--no-cct", "--buffer-size", "512", "--total-steps", "2048"])
+    assert cfg.scenario_list == ("S1", "S3") and not cfg.cct and cfg.num_updates == 4
+    assert {"scenarios", "cct", "buffer_size", "total_steps"} == set(cfg.given)
+    d = ppo.TrainConfig().to_dict()
+    assert d["gamma"] == 0.99 and d["gae_lambda"] == 0.95 and d["clip_coef"] == 0.2 and d["buffer_size"] == 2048
+    assert d["update_epochs"] == 4 and d["minibatch_size"] == 64 and d["vf_coef"] == 0.5 and d["ent_coef"] == 0.01
+    assert d["max_grad_norm"] == 100 and d["learning_rate"] == 3e-4
+    assert d["penalty_start"] == -0.5 and d["penalty_end"] == -0.1
+    with pytest.raises(InputError):
+        ppo.parse_args(["--scenarios", "S9"])
+    assert ppo.main(["--scenarios", "S9"]) == 2
+    for f in ppo.fields(ppo.TrainConfig):
+        assert f.metadata.get("help"), f.name
+
+
+def test_smoke_run_and_resume(tmp_path):
+    """A few hundred decisions: imitation round, PPO updates, logs, curve, checkpoints; then resume."""
+    args = SMALL + ["--run-dir", str(tmp_path), "--exp-name", "smoke", "--scenarios", "S1", "--total-steps", "300",
+                    "--buffer-size", "150", "--bc-updates", "1", "--bc-epochs", "1", "--eval-every", "1",
+                    "--eval-episodes", "1", "--save-every", "1", "--envs-per-worker", "2", "--no-progress"]
+    assert ppo.main(args) == 0
+    run = tmp_path / "smoke"
+    for name in ("checkpoint.npz", "policy.npz", "best.npz", "progress.csv", "learning_curve.png", "config.json"):
+        assert (run / name).is_file(), name
+    rows = list(csv.DictReader(open(run / "progress.csv")))
+    assert [r["phase"] for r in rows] == ["bc1", "ppo", "ppo"]
+    for key in ("charts/episodic_return", "charts/makespan", "charts/success", "losses/policy", "losses/value",
+                "losses/entropy", "losses/approx_kl"):
+        assert rows[-1][key] != "", key
+    ck = load_checkpoint(run / "checkpoint.npz")
+    assert ck.state["update"] == 2 and ck.optimizer is not None and ck.train["scenarios"] == "S1"
+    assert ck.model.d_model == 32
+    step = ck.optimizer["step"]
+    assert load_checkpoint(run / "policy.npz").optimizer is None
+    # resume: one more update, same run folder, log appended, optimizer state carried on
+    assert ppo.main(["--resume", str(run / "checkpoint.npz"), "--total-steps", "450", "--no-progress"]) == 0
+    ck2 = load_checkpoint(run / "checkpoint.npz")
+    assert ck2.state["update"] == 3 and ck2.optimizer["step"] > step
+    rows = list(csv.DictReader(open(run / "progress.csv")))
+    assert [r["update"] for r in rows] == ["0", "1", "2", "3"]
+
+
+def test_worker_processes_feed_the_learner():
+    cfg = small_cfg("--scenarios", "S1", "--num-workers", "1", "--envs-per-worker", "2")
+    m = ActorCritic(cfg.model_config())
+    pool = ppo.WorkerPool(cfg, m.cfg)
+    try:
+        eps = pool.collect(model_weights(m), 50, -0.5)
+    finally:
+        pool.close()
+    assert sum(e.decisions for e in eps) >= 50 and all(e.metrics["success_rate"] >= 0 for e in eps)
+
+
+@pytest.mark.parametrize("flags", [["--no-use-lstm"], ["--no-use-attention"], ["--no-cct"]])
+def test_ablations_train_from_the_same_command(flags):
+    cfg = small_cfg("--scenarios", "S1", "--envs-per-worker", "2", *flags)
+    mc = cfg.model_config()
+    assert mc.use_lstm == ("--no-use-lstm" not in flags) and mc.use_attention == ("--no-use-attention" not in flags)
+    m = ActorCritic(mc)
+    pool = ppo.WorkerPool(cfg, mc)
+    eps = pool.collect(model_weights(m), 40, -0.5)
+    if "--no-cct" in flags:
+        assert pool.local[None].sim_config.cct is False
+    chunks = ppo.make_chunks(ppo.compute_gae(eps, cfg.gamma, cfg.gae_lambda, cfg.reward_scale), cfg.seq_len)
+    opt = torch.optim.Adam(m.parameters(), lr=cfg.learning_rate)
+    st = ppo.optimise(m, opt, chunks, cfg, np.random.default_rng(0), ppo.ppo_loss, epochs=1)
+    assert np.isfinite(st["losses/total"])
