@@ -247,7 +247,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     if importlib.util.find_spec("torch") is None:
         raise CliError("train needs torch; run: bash scripts/setup_env.sh policy")
     from .policy.ppo import main as train_main
-    return train_main(args.train_args)
+    try:
+        return train_main(args.train_args)
+    except SystemExit as e:  # the trainer's argparse: --help, usage errors
+        return e.code if isinstance(e.code, int) else EXIT_USAGE
 
 
 def _check_outputs(schedule_path: str | None, gantt_path: str | None) -> None:

@@ -237,6 +237,12 @@ def test_residual_with_uncoverable_task(planner):
     ({"num_workers": 0}, "cpsat.num_workers"),
     ({"scale": 0}, "cpsat.scale"),
     ({"hint": "yes"}, "cpsat.hint"),
+    ({"lns_focus": 1}, "cpsat.lns_focus"),
+    ({"hint_planners": ["greedy", "cpsat"]}, "cpsat.hint_planners"),
+    ({"hint_planners": "greedy"}, "cpsat.hint_planners"),
+    ({"ga_share": 0.9}, "cpsat.ga_share"),
+    ({"ga_share": -0.1}, "cpsat.ga_share"),
+    ({"pso_share": 0.5}, "cpsat.pso_share"),
 ])
 def test_bad_options(options, field):
     with pytest.raises(InputError) as err:
@@ -264,7 +270,102 @@ def test_short_time_limit_still_gives_a_plan():
     info = sched.planner["info"]
     assert info["status"] in ("UNKNOWN", "FEASIBLE", "OPTIMAL")
     if info["status"] == "UNKNOWN":
-        assert info["fallback"] == "greedy"
+        assert info["fallback"] == info["hint_source"] == info["source"]
     assert validate_schedule(inst, sched) == []
     assert info["lower_bound"] <= sched.outcome["end_time"] <= info["objective"] + 1e-6
     assert info["objective"] <= info["hint_objective"] + TOL
+
+
+# ---------------------------------------------------------------------- hints, budget, polish
+def check_integer_solution(inst: Instance, res, sol) -> None:
+    """An integer solution is feasible in the model: coverage, every leg of every route in
+    ticks (start position -> tasks -> base), and one common start per task."""
+    from hetuav_ros.planners.cpsat import _tt
+
+    members = sol.coalitions()
+    assert sorted(members) == sorted(res.tasks)
+    for j, us in members.items():
+        assert np.all(inst.uav_skills[us].sum(axis=0) >= inst.task_req[j])
+    for u, seq in sol.routes.items():
+        t, prev = res.ready[u], None
+        for j in seq:
+            t += res.tt_start[u][j] if prev is None else _tt(inst, res, u, prev, j)
+            assert sol.start[j] >= t
+            t, prev = sol.start[j] + res.dur[j], j
+        assert sol.makespan >= t + (res.tt_direct[u] if prev is None else res.tt_home[u][prev])
+
+
+@pytest.mark.parametrize("name", ["greedy", "dispatch", "mmfa", "ha", "cbba", "ga", "pso"])
+def test_hint_solutions_are_feasible_and_retime_no_later(name):
+    """Every hint planner's plan becomes a feasible integer solution whose re-timing (the
+    simulator's makespan of its routes) is no later than its integer makespan, and no later
+    than the planner's own plan by more than the rounding (the coalitions are only leaner)."""
+    from hetuav_ros.planners.cpsat import _greedy_solution, _plan_solution, _residual
+
+    inst = load_testset("S1", 1)[0]
+    res = _residual(inst, None, 1000, True)
+    if name == "greedy":
+        sol = _greedy_solution(inst, None, 0, res)
+        own = run_episode(inst, get_planner("greedy"), seed=0).outcome["end_time"]
+    else:
+        planner = get_planner(name, **({"n_gen": 5} if name in ("ga", "pso") else {}))
+        plan = planner.plan(inst, 0)
+        sol = _plan_solution(inst, None, res, plan.sequences)
+        own = evaluate_plan(inst, plan).makespan
+    assert sol is not None
+    check_integer_solution(inst, res, sol)
+    retimed = evaluate_plan(inst, Plan([sol.routes[u] for u in range(inst.n)])).makespan
+    assert retimed <= sol.makespan / 1000 + 1e-6
+    assert sol.makespan / 1000 <= own + slack(inst) + 1e-6
+
+
+def test_hints_budget_and_polish():
+    """An 8 s run on S1-000 (shares 0.3: GA and PSO about 2.4 s each): every hint planner
+    gives a hint, the best is hinted, the whole call stays within its limit (a little over on
+    a loaded machine), and the plan returned is the best re-timed candidate."""
+    inst = load_testset("S1", 1)[0]
+    limit = 8.0
+    sched = run_episode(inst, get_planner("cpsat", time_limit=limit, ga_share=0.3, pso_share=0.3), seed=0)
+    info = sched.planner["info"]
+    assert validate_schedule(inst, sched) == []
+    assert set(info["hints"]) == {"greedy", "dispatch", "mmfa", "ha", "cbba", "ga", "pso"}
+    assert all(v is not None for v in info["hints"].values()), info.get("hint_errors")
+    assert info["hint_objective"] == min(info["hints"].values())
+    assert info["hints"][info["hint_source"]] == info["hint_objective"]
+    assert info["objective"] <= info["hint_objective"] + TOL
+    if "cpsat_objective" in info:
+        assert info["cpsat_objective"] <= info["hint_objective"] + TOL
+    assert info["hint_time"] + info["solve_limit"] <= limit
+    assert info["plan_time"] <= limit + 3.0  # CP-SAT may stop late when the machine is busy
+    costs = info["retimed_costs"]
+    assert info["source"] in costs and set(costs) >= set(info["hints"])
+    assert info["retimed_makespan"] == pytest.approx(min(costs.values()), abs=1e-9)
+    assert costs[info["source"]] == pytest.approx(min(costs.values()), abs=1e-9)
+    assert info["lower_bound"] <= info["retimed_makespan"] + TOL
+    assert sched.outcome["end_time"] == pytest.approx(info["retimed_makespan"], abs=1e-9)
+
+
+def test_short_limit_skips_the_search_hints():
+    inst = generate(6, 3, 6, 3, 5)
+    info = get_planner("cpsat", time_limit=2.0).plan(inst, seed=0).info
+    assert "ga" not in info["hints"] and "pso" not in info["hints"]  # 0.3 s, 0.6 s: below GA_MIN_BUDGET
+    info = get_planner("cpsat", time_limit=2.0, hint_planners=["dispatch"]).plan(inst, seed=0).info
+    assert list(info["hints"]) == ["dispatch"] and info["hint_source"] == "dispatch"
+
+
+def test_a_failing_hint_planner_is_skipped(monkeypatch):
+    import hetuav_ros.planners.cpsat as cpsat
+
+    real = cpsat.get_planner
+
+    def broken(name, **options):
+        if name == "mmfa":
+            raise RuntimeError("mmfa is being refactored")
+        return real(name, **options)
+
+    monkeypatch.setattr(cpsat, "get_planner", broken)
+    inst = bottleneck_instance()
+    info = get_planner("cpsat", time_limit=TIME_LIMIT).plan(inst, seed=0).info
+    assert info["hints"]["mmfa"] is None
+    assert "mmfa is being refactored" in info["hint_errors"]["mmfa"]
+    assert info["status"] == "OPTIMAL" and info["objective"] == pytest.approx(9.0, abs=TOL)
