@@ -7,8 +7,11 @@ Part b: the first 5 instances of the S1 and S2 test sets, time limit 60 s: objec
 proven lower bound, gap, and the simulator's re-timed makespan against greedy's.
 Part c (the issue's target): the first 10 instances of S1 and S2, CP-SAT with time limit
 60 s against every other baseline at its default budget (greedy, dispatch, ha, mmfa, cbba,
-ga, pso): per instance CP-SAT's objective, lower bound, re-timed makespan, wall and CPU
-seconds, the best other baseline and win / tie / loss (tie: within 1e-6). The baselines
+ga, pso): per instance the best hint CP-SAT started from (its integer makespan and planner;
+the GA and PSO hints are short runs of those planners, see ``cpsat``: on a quiet machine
+they finish their default generations, printed as "GA/PSO gens"), CP-SAT's own objective,
+the lower bound, whose plan was returned, the re-timed makespan, wall and CPU seconds, the
+best other baseline and win / tie / loss (tie: within 1e-6). The baselines
 are deterministic (GA and PSO stop on their generation budget, not on time), so they run
 once and are cached in ``--baselines`` (JSON; delete it to re-run them). CPU seconds are
 this process's (``time.process_time``: all of CP-SAT's threads), and the 1-minute load
@@ -54,8 +57,10 @@ def run_one(inst: Instance, time_limit: float, num_workers: int, seed: int) -> d
         "wall_time": round(info["wall_time"], 3), "solve_time": round(sched.planner["solve_time"], 3),
         "objective": info["objective"], "lower_bound": info["lower_bound"], "model_bound": info["model_bound"],
         "gap": info["gap"], "retimed": sched.metrics["makespan"], "greedy": greedy.metrics["makespan"],
-        "hint_objective": info.get("hint_objective"), "source": info.get("source", "cpsat"),
-        "hints": info.get("hints"),
+        "hint_objective": info.get("hint_objective"), "hint_source": info.get("hint_source"),
+        "source": info.get("source", "cpsat"), "hints": info.get("hints"),
+        "hint_generations": info.get("hint_generations"), "cpsat_objective": info.get("cpsat_objective"),
+        "hint_time": info.get("hint_time"), "solve_limit": info.get("solve_limit"),
     }
 
 
@@ -121,9 +126,9 @@ def part_c(args) -> list[dict]:
         return []
     print(f"## c) first {args.count_c} of S1 and S2; CP-SAT time limit {args.limit_c:g} s, {args.workers} workers, "
           f"against {', '.join(BASELINES)} (default budgets)\n")
-    print("| instance | status | source | wall (s) | CPU (s) | load | objective | lower bound | re-timed "
-          "| best other | by | result |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| instance | status | wall (s) | CPU (s) | load | best hint (ticks) | GA/PSO gens | CP-SAT objective "
+          "| lower bound | plan from | re-timed | best other | by | result |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for inst in insts:
         c0 = time.process_time()
@@ -137,8 +142,10 @@ def part_c(args) -> list[dict]:
         d = r["retimed"] - others[best]
         r["result"] = "win" if d < -TIE else "tie" if d <= TIE else "loss"
         rows.append(r)
-        print(f"| {r['instance']} | {r['status']} | {r['source']} | {fmt(r['solve_time'], 1)} | {fmt(r['cpu'], 1)} "
-              f"| {r['load']} | {fmt(r['objective'])} | {fmt(r['lower_bound'])} | {fmt(r['retimed'])} "
+        gens = r["hint_generations"] or {}
+        print(f"| {r['instance']} | {r['status']} | {fmt(r['solve_time'], 1)} | {fmt(r['cpu'], 1)} | {r['load']} "
+              f"| {fmt(r['hint_objective'])} ({r['hint_source']}) | {gens.get('ga', '-')}/{gens.get('pso', '-')} "
+              f"| {fmt(r['cpsat_objective'])} | {fmt(r['lower_bound'])} | {r['source']} | {fmt(r['retimed'])} "
               f"| {fmt(others[best])} | {best} | {r['result']} |", flush=True)
     for sc in ("S1", "S2"):
         sr = [r for r in rows if r["instance"].startswith(sc)]
@@ -149,7 +156,10 @@ def part_c(args) -> list[dict]:
         n = len(sr)
         mean = sum(r["retimed"] for r in sr) / n
         means = {name: sum(r["others"][name] for r in sr) / n for name in BASELINES}
+        improved = sum(r["cpsat_objective"] is not None and r["hint_objective"] is not None
+                       and r["cpsat_objective"] < r["hint_objective"] for r in sr)
         print(f"\n{sc}: cpsat {w} wins / {t} ties / {n - w - t} losses against the best other baseline; "
+              f"CP-SAT improved on its best hint on {improved}/{n}; "
               f"mean re-timed makespan cpsat {mean:.3f}, " + ", ".join(f"{k} {v:.3f}" for k, v in means.items())
               + f"; mean lower bound {sum(r['lower_bound'] for r in sr) / n:.3f}; "
               f"max wall {max(r['solve_time'] for r in sr):.1f} s")

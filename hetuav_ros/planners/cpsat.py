@@ -65,9 +65,13 @@ precedence with it as big-M; CP-SAT then only looks for solutions at least as go
 CP-SAT found the capped model infeasible (it cannot: the hint is feasible), it is solved
 again with the safe horizon. When CP-SAT finds no solution in time, the best hint is the
 plan (``info["fallback"]``: its planner). Why two searches: CP-SAT's neighbourhood search
-improves the schedule it starts from but stays near it (on S1-003, from a 9 s GA plan it
-ended at 25.62 in 50 s, from PSO's plan at 24.88), so starting points from two different
-searches pay off more than the seconds they take from CP-SAT.
+improves the schedule it starts from but stays near it. On S1-003, hinted with GA's plan
+(25.63 in ticks) it ended at 25.62 after 48 s, hinted with PSO's (25.22) at 24.88; on S1-001
+the GA-only hint did better (14.78 against 14.93 with both), but over S1 the two starting
+points paid off more than the 9 s they take from CP-SAT. On a quiet machine both searches
+finish their default generation budgets within their shares, so the hints are then the very
+plans of the ``ga`` and ``pso`` baselines (same seed) and CP-SAT's result is never worse
+than either; ``info["hint_generations"]`` says how far each got.
 
 Time budget. ``time_limit`` (wall clock) bounds the whole ``plan`` call, not only CP-SAT:
 1. the constructions greedy, dispatch, mmfa, ha and cbba (a few tenths of a second on
@@ -83,9 +87,11 @@ Time budget. ``time_limit`` (wall clock) bounds the whole ``plan`` call, not onl
    reserve of min(3 s, 5 % of ``time_limit``) for extracting the solution, the polish and
    the re-timing (CP-SAT on a loaded machine may take a moment past its limit to stop).
 ``info["hint_time"]`` and ``info["solve_limit"]`` record the split, ``plan_time`` the total.
+With 60 s on the shared 2-core machine, the call took about 57 s of wall clock.
 
 Search. ``num_workers`` CP-SAT threads (default 8). With ``lns_focus`` (default on, and at
-least 4 workers) only 3 of them run full-problem searches, the ones that mattered on S1/S2:
+least 4 workers) only 3 of them run full-problem searches, those that found the solutions
+or raised the bound in CP-SAT's logs of S1 runs:
 ``max_lp`` and ``reduced_costs`` (they raise the lower bound: the LP with circuit cuts) and
 ``quick_restart_no_lp`` (fast restarts from the hint); the other threads run CP-SAT's large
 neighbourhood search (random, graph, routing-path and RINS neighbourhoods) and its local
@@ -122,6 +128,7 @@ lower_bound) / objective), ``wall_time`` (CP-SAT's, s), ``plan_time`` (everythin
 ``num_workers``, ``time_limit``, ``scale``, ``hints`` (each hint planner's integer
 makespan in time units, None: no hint), ``hint_source`` and ``hint_objective`` (the hinted
 one), ``hint_time`` (s, building the hints), ``solve_limit`` (s, CP-SAT's time limit),
+``hint_generations`` (GA's and PSO's, as their ``Plan.info`` says),
 ``cpsat_objective`` (CP-SAT's best, when it found one), ``source`` and ``retimed_costs``
 (the polish: each candidate's re-timed cost), ``coalitions`` (members of each task, by task
 id), ``uncoverable_tasks``, ``num_conflicts``, ``retimed_makespan`` (``evaluate_plan``: the
@@ -134,12 +141,12 @@ clock, the whole call, default 30), ``num_workers`` (default 8; with 2 workers C
 no bound-proving workers), ``lns_focus`` (default on, see Search), ``hint`` (warm start,
 default on), ``hint_planners`` (default ``HINT_PLANNERS``: greedy, dispatch, mmfa, ha,
 cbba, ga, pso; any subset), ``ga_share`` and ``pso_share`` (fractions of ``time_limit`` for
-the GA and PSO hints, each in [0, 0.4], default 0.15 each), ``scale`` (ticks per time unit, default 1000),
-``symmetry_breaking`` (default on), ``minimal_coalitions`` (default off), ``log`` (CP-SAT
+the GA and PSO hints, each in [0, 0.4], default 0.15 each), ``scale`` (ticks per time unit,
+default 1000), ``symmetry_breaking`` (default on), ``minimal_coalitions`` (default off), ``log`` (CP-SAT
 search log to stdout). ``plan(instance, seed)`` passes ``seed`` to CP-SAT's
 ``random_seed`` and to the hint planners. With several workers and a wall-clock limit, a
-run that stops on the limit may return a different plan each time (the GA hint, cut by
-time, too); proven optima are stable.
+run that stops on the limit may return a different plan each time (the GA and PSO hints,
+cut by time, too); proven optima are stable.
 """
 
 from __future__ import annotations
@@ -243,8 +250,6 @@ class CpSatPlanner(OfflinePlanner):
 
     # ------------------------------------------------------------------ plan
     def plan(self, instance: Instance, seed: int = 0, start: StartState | None = None) -> Plan:
-        from ortools.sat.python import cp_model
-
         if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
             raise InputError("seed", seed, "must be an integer")
         t_begin = time.perf_counter()
@@ -343,6 +348,7 @@ class CpSatPlanner(OfflinePlanner):
         out: list[tuple[str, _Solution]] = []
         made: dict[str, float | None] = {}
         errors: dict[str, str] = {}
+        generations: dict[str, Any] = {}
         t0 = time.perf_counter()
         # GA and PSO run last: together they end by (ga_share + pso_share) x time_limit after
         # the start of the hints (what the constructions took, or a search overran, is theirs)
@@ -359,6 +365,7 @@ class CpSatPlanner(OfflinePlanner):
                     if share[name] <= 0 or budget < GA_MIN_BUDGET:
                         continue
                     plan = get_planner(name, time_limit=budget).plan(instance, seed, start=start)
+                    generations[name] = plan.info.get("generations")
                     sol = _plan_solution(instance, start, res, plan.sequences)
                 else:
                     plan = get_planner(name).plan(instance, seed, start=start)
@@ -370,6 +377,8 @@ class CpSatPlanner(OfflinePlanner):
                 out.append((name, sol))
         info["hints"] = made
         info["hint_time"] = time.perf_counter() - t0
+        if generations:
+            info["hint_generations"] = generations
         if errors:
             info["hint_errors"] = errors
         order = {h: k for k, h in enumerate(self.hint_planners)}
