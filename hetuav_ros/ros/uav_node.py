@@ -37,7 +37,6 @@ import sys
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..core.errors import HetuavError
 from ..transport import ros2
 from .roles import UAV_PARAMETERS, UavRole
 
@@ -60,29 +59,7 @@ class UavNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``uav_node`` console script (Humble/Jazzy/Kilted alike: no ``with rclpy.init()``)."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    context = ros2.init(args=sys.argv if args is None else args)
-    node = None
-    executor = None
-    try:
-        executor = ros2.new_executor(context=context)
-        node = UavNode(context=context, executor=executor)
-        executor.add_node(node)
-        return node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
-    except HetuavError as e:
-        sys.stderr.write(f"uav_node: error: {e}\n")
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, SIGTERM (rclpy's handler)
-        return 130
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=context)
+    return ros2.run_node_main(UavNode, "uav_node", args, usage_exit=2)
 
 
 if __name__ == "__main__":

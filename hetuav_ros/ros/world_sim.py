@@ -43,7 +43,6 @@ import sys
 
 from rclpy.node import Node
 
-from ..core.errors import HetuavError
 from ..transport import ros2
 from .roles import EXIT_USAGE, WORLD_PARAMETERS, WorldRole
 
@@ -64,29 +63,7 @@ class WorldSimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``world_sim`` console script."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    context = ros2.init(args=sys.argv if args is None else args)
-    node = None
-    executor = None
-    try:
-        executor = ros2.new_executor(context=context)
-        node = WorldSimNode(context=context, executor=executor)
-        executor.add_node(node)
-        return node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
-    except HetuavError as e:
-        sys.stderr.write(f"world_sim: error: {e}\n")
-        return EXIT_USAGE
-    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, SIGTERM (rclpy's handler)
-        return 130
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=context)
+    return ros2.run_node_main(WorldSimNode, "world_sim", args, usage_exit=EXIT_USAGE)
 
 
 if __name__ == "__main__":

@@ -162,3 +162,37 @@ def init(args: list[str] | None = None, domain_id: int | None = None):
     context = rclpy.Context()
     rclpy.init(args=args, context=context)
     return context
+
+
+def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: int = 2) -> int:
+    """The body of a node's console-script ``main`` (Humble/Jazzy/Kilted alike: no
+    ``with rclpy.init()``): init a context, build the node with ``node_factory(context=,
+    executor=)``, run its role on a ``spin_once`` loop, and always clean up. Exit status: the
+    role's, ``usage_exit`` on bad input (one line on stderr), 130 on Ctrl-C / SIGTERM."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from ..core.errors import HetuavError
+
+    context = init(args=sys.argv if args is None else args)
+    node = None
+    executor = None
+    try:
+        executor = new_executor(context=context)
+        node = node_factory(context=context, executor=executor)
+        executor.add_node(node)
+        return node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
+    except HetuavError as e:
+        sys.stderr.write(f"{prog}: error: {e}\n")
+        return usage_exit
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, SIGTERM (rclpy's handler)
+        return 130
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown(context=context)
