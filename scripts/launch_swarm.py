@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("ros2", "zenoh", "mixed"), default="ros2",
                    help="ros2: every node on ROS 2 / DDS; zenoh: every node on Zenoh; mixed: the world and the "
                         "UAVs not in --ros2-uavs on Zenoh, those on ROS 2, with a bridge (default ros2)")
+    p.add_argument("--dds-discovery", choices=("server", "simple"), default="server",
+                   help="DDS discovery: server = a Fast DDS discovery server for this mission on 127.0.0.1, every "
+                        "node its client (default); simple = every participant meets every other (docs/ROS.md)")
     p.add_argument("--zenoh-router", action="store_true",
                    help="start a Zenoh router (on tcp/127.0.0.1) and run every Zenoh node as its client")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
@@ -214,7 +217,8 @@ def main(argv=None) -> int:
                time_scale=args.time_scale, kills=kills, record=str(record) if record else None,
                recording_id=recording_id, domain_id=args.domain_id, log_level=args.log_level,
                discovery_timeout=args.discovery_timeout, death_grace=args.death_grace, transport=args.transport,
-               zenoh_router=args.zenoh_router, zenoh_connect=args.zenoh_connect, ros2_uavs=ros2_uavs) as swarm:
+               zenoh_router=args.zenoh_router, zenoh_connect=args.zenoh_connect, ros2_uavs=ros2_uavs,
+               dds_discovery=args.dds_discovery) as swarm:
         swarm.start()
         try:
             result = swarm.wait(args.timeout)
@@ -229,7 +233,8 @@ def main(argv=None) -> int:
     summary["kills"] = result.kills
     summary["processes"] = {"started_s": round(result.started_s, 3), "uav_exit_codes": {
         f"uav_{u}": c for u, c in result.uav_exit_codes.items()}}
-    summary["transport"] = {"kind": args.transport, "zenoh_router": args.zenoh_router,
+    summary["transport"] = {"kind": args.transport, "dds_discovery": swarm.discovery_server or "simple",
+                            "zenoh_router": args.zenoh_router,
                             "zenoh_connect": args.zenoh_connect,
                             "ros2_uavs": sorted(swarm.ros2_uavs) if args.transport == "mixed" else None}
     if record is not None:

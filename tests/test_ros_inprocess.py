@@ -76,32 +76,12 @@ def test_lockstep_over_ros_reproduces_the_simulator(ros, scenario, seed, pert):
     assert all(u.finished for u in uavs)
 
 
-def _udp_sockets_of(pid: int) -> list[str]:
-    """Local addresses (hex ip:port) of the UDP sockets process ``pid`` holds."""
-    inodes = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    found = []
-    for table in ("udp", "udp6"):
-        with open(f"/proc/{pid}/net/{table}") as f:
-            for line in f.readlines()[1:]:
-                cols = line.split()
-                if cols[9] in inodes:
-                    found.append(cols[1])
-    return found
-
-
 def test_dds_binds_loopback_only(ros):
     make_transport, executor = ros
     t = make_transport("probe")
     t.publish("broadcast", b"{}")
     executor.spin_once(timeout_sec=0.05)
-    addresses = _udp_sockets_of(os.getpid())
+    addresses = dds.udp_sockets_of(os.getpid())
     assert addresses, "no UDP socket found: did DDS start?"
     loopback = ("0100007F:",)  # 127.0.0.1 in /proc/net/udp's little-endian hex
     assert all(a.startswith(loopback) for a in addresses), f"DDS sockets off loopback: {addresses}"

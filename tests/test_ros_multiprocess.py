@@ -77,6 +77,7 @@ def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_ma
     assert "mission COMPLETE" in r.stdout
     summary = json.loads((out / "metrics.json").read_text())
     assert summary["mission_complete"] and summary["schedule_valid"]
+    assert summary["transport"]["dds_discovery"].startswith("127.0.0.1:")  # the mission's discovery server
     kill = summary["kills"][0]
     noticed = summary["deployment"]["failures_noticed"]["uav_2"]
     assert kill["uav"] == 2 and kill["t"] >= 4.0
@@ -119,3 +120,28 @@ def test_ctrl_c_stops_every_process(clean_machine):
     assert p.returncode == 130, stderr[-2000:]
     assert "interrupted" in stderr
     assert not processes_mentioning(str(out))
+
+
+def test_discovery_server_binds_loopback_only_and_refuses_other_hosts(tmp_path):
+    from hetuav_ros.transport import dds
+
+    with pytest.raises(ValueError, match="loopback only"):
+        dds.dds_environment(discovery_server="10.0.0.1:11811", base={})
+    with pytest.raises(ValueError, match="expected 1..65535"):
+        dds.discovery_server_profile(0)
+    env = dds.dds_environment(discovery_server="127.0.0.1:11811", base={})
+    assert env["ROS_DISCOVERY_SERVER"] == "127.0.0.1:11811"
+    assert "ROS_DISCOVERY_SERVER" not in dds.dds_environment(base={"ROS_DISCOVERY_SERVER": "10.0.0.1:1"})
+    port = dds.free_udp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "hetuav_ros.transport.discovery_server", "--port", str(port),
+                             "--profile-dir", str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == f"READY {port}"
+        hexes = dds.udp_sockets_of(proc.pid)
+        assert hexes and all(a.startswith("0100007F:") for a in hexes), hexes  # 127.0.0.1 only
+        assert any(a == f"0100007F:{port:04X}" for a in hexes)
+        assert "multicast" not in (tmp_path / f"fastdds_discovery_server_{port}.xml").read_text().lower()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+

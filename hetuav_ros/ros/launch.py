@@ -5,7 +5,11 @@ so no install step is needed), with their output in ``<out>/logs/``, over one of
 transports:
 
 - ``ros2``: ``world_sim`` and ``uav_node`` (ROS 2), confined to loopback by the project's
-  Fast DDS profile on a domain id of its own;
+  Fast DDS profile on a domain id of its own. ``dds_discovery="server"`` (default): the
+  launcher first starts a Fast DDS discovery server for the mission
+  (``transport.discovery_server``, on ``127.0.0.1:<free UDP port>``) and every DDS process
+  is its client; ``"simple"``: Fast DDS's simple discovery (every participant meets every
+  other; slower to discover at 50 processes, docs/ROS.md);
 - ``zenoh``: the same roles over Zenoh (``zenoh_nodes world|uav``). Peer mode by default:
   the world listens on ``tcp/127.0.0.1:<free port>``, every UAV listens on
   ``tcp/127.0.0.1:0`` and connects to it (then meets the others by gossip); multicast
@@ -44,12 +48,13 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..core.errors import HetuavError, InputError
-from ..transport.dds import clean_shm, dds_environment, pick_domain_id
+from ..transport.dds import clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX
 
 TRANSPORTS = ("ros2", "zenoh", "mixed")
-WORLD, ROUTER, BRIDGE = "world_sim", "zenoh_router", "bridge"
+DDS_DISCOVERY = ("server", "simple")
+WORLD, ROUTER, BRIDGE, DISCOVERY = "world_sim", "zenoh_router", "bridge", "discovery_server"
 """Process names besides ``uav_<id>`` (log files ``logs/<name>.log``)."""
 
 log = logging.getLogger("hetuav.launch")
@@ -130,9 +135,14 @@ class Swarm:
                  discovery_timeout: float = 120.0, decision_timeout: float = 10.0, death_grace: float | None = None,
                  python: str = sys.executable, echo_status: bool = False, transport: str = "ros2",
                  zenoh_router: bool = False, zenoh_connect: list[str] = (), ros2_uavs: list[int] | None = None,
-                 place: Callable[[str], Placement] | None = None):
+                 place: Callable[[str], Placement] | None = None, dds_discovery: str = "server"):
         if transport not in TRANSPORTS:
             raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
+        if dds_discovery not in DDS_DISCOVERY:
+            raise InputError("--dds-discovery", dds_discovery, f"expected one of {', '.join(DDS_DISCOVERY)}")
+        self.dds_discovery = dds_discovery
+        self.discovery_server: str | None = None
+        """``127.0.0.1:<port>`` of the mission's discovery server, once started."""
         if transport == "ros2" and (zenoh_router or zenoh_connect):
             raise InputError("--zenoh-router / --zenoh-connect", transport, "need --transport zenoh or mixed")
         if zenoh_router and zenoh_connect:
@@ -223,7 +233,8 @@ class Swarm:
         self._files.append(err)
         cmd = [*self.place(name).prefix, self.python, "-m", *args]
         if dds:
-            env = dds_environment(self.domain_id, log_dir=self.logs / "ros", base=os.environ.copy())
+            env = dds_environment(self.domain_id, log_dir=self.logs / "ros", base=os.environ.copy(),
+                                  discovery_server=self.discovery_server)
         else:
             env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         return subprocess.Popen(cmd, stdout=stdout if stdout is not None else err, stderr=err, stdin=subprocess.DEVNULL,
@@ -239,8 +250,32 @@ class Swarm:
         args = [module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file), *extra]
         return self._spawn(name, args, stdout)
 
+    def _start_discovery_server(self, timeout: float = 30.0) -> None:
+        """The mission's Fast DDS discovery server; returns once it says READY."""
+        port = free_udp_port()
+        err = open(self.logs / f"{DISCOVERY}.log", "wb")
+        self._files.append(err)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        cmd = [*self.place(DISCOVERY).prefix, self.python, "-m", "hetuav_ros.transport.discovery_server",
+               "--port", str(port), "--profile-dir", str(self.logs / "ros")]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, env=env,
+                                start_new_session=True, preexec_fn=_pdeathsig)
+        self.helpers[DISCOVERY] = proc
+        ready: list[str] = []
+        reader = threading.Thread(target=lambda: ready.append(proc.stdout.readline().decode("utf-8", "replace")),
+                                  daemon=True)
+        reader.start()
+        reader.join(timeout)
+        if not ready or not ready[0].startswith("READY"):
+            raise HetuavError(f"the DDS discovery server did not start within {timeout:.0f} s "
+                              f"(exit {proc.poll()}; see {self.logs / (DISCOVERY + '.log')})")
+        self.discovery_server = f"127.0.0.1:{port}"
+
     def _start_helpers(self) -> None:
-        """The Zenoh router (``zenoh_router``) and the ROS 2 <-> Zenoh bridge (mixed), before the nodes."""
+        """The DDS discovery server, the Zenoh router (``zenoh_router``) and the ROS 2 <-> Zenoh
+        bridge (mixed), before the nodes."""
+        if self.uses_dds() and self.dds_discovery == "server":
+            self._start_discovery_server()
         if self.transport == "ros2":
             return
         if not self.zenoh_connect:
@@ -281,8 +316,10 @@ class Swarm:
         self._reader.start()
         zenoh = (f"Zenoh {'clients of ' if self.zenoh_router or self.zenoh_connect else 'peers, seed '}"
                  f"{', '.join(self.zenoh_connect) or self.zenoh_endpoint()}")
-        where = {"ros2": f"ROS domain {self.domain_id}", "zenoh": zenoh,
-                 "mixed": f"ROS domain {self.domain_id} + {zenoh}, bridged"}[self.transport]
+        dds = f"ROS domain {self.domain_id}" + (f", discovery server {self.discovery_server}"
+                                                 if self.discovery_server else ", simple discovery")
+        where = {"ros2": dds, "zenoh": zenoh,
+                 "mixed": f"{dds} + {zenoh}, bridged"}[self.transport]
         log.info("started the world and %d UAV processes in %.2f s (%s)", self.n, self.started_s, where)
 
     def _read_world(self) -> None:
@@ -374,8 +411,9 @@ class Swarm:
                 except ProcessLookupError:
                     pass
                 p.wait()
-        if self.world is not None and self.world.stdout is not None:
-            self.world.stdout.close()
+        for p in [self.world, *self.helpers.values()]:
+            if p is not None and p.stdout is not None:
+                p.stdout.close()
         if self._reader is not None:
             self._reader.join(timeout=2)
         for f in self._files:

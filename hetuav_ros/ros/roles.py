@@ -18,7 +18,7 @@ from typing import Any, Callable
 from ..core.errors import HetuavError
 from ..core.schedule import write_atomic
 from ..core.validate import validate_schedule
-from ..transport.base import Transport
+from ..transport.base import TOPIC_WORLD, Transport
 from .common import STATUS_PREFIX, MissionSpec, parse_json_param, perturbation_from, run_loop, setup_logging
 from .uav_agent import UavAgent
 from .world_agent import FREE, LOCKSTEP, WorldAgent
@@ -38,6 +38,8 @@ UAV_SPIN_PERIOD = 0.02
 """Seconds a UAV waits for a message before ticking (hellos, barrier timeouts)."""
 WORLD_SPIN_PERIOD = 0.002
 """Seconds the world waits for a message before ticking (clock pacing needs a fine grain)."""
+END_FLUSH_S = 2.0
+"""Seconds the world waits at the end for every UAV to acknowledge the final state."""
 EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
 
 SpinOnce = Callable[[float], None]
@@ -128,6 +130,8 @@ class WorldRole:
         for _ in range(5):  # the final state again, for UAVs that were busy
             agent.announce_end()
             spin_once(0.02)
+        if not self.transport.flush(TOPIC_WORLD, END_FLUSH_S):
+            self.log.warning("not every UAV acknowledged the final state within %.1f s", END_FLUSH_S)
         code = self.write_results()
         self.status(force=True)
         return code

@@ -64,6 +64,12 @@ class Transport(ABC):
         """Wall-clock seconds (Unix time: comparable between processes of one machine)."""
         return time.time()
 
+    def flush(self, topic: str, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until every subscriber acknowledged what was published on
+        ``topic`` (before a process that published its last word exits). True when it did,
+        or when the middleware has nothing to wait for."""
+        return True
+
     def close(self) -> None:
         """Release the middleware's resources. Idempotent."""
 

@@ -10,6 +10,14 @@ No rclpy import: the launch script and the tests call this before any ROS proces
   before it creates its first ROS context (the nodes' ``main``, in-process tests).
 - ``clean_shm()``: ``fastdds shm clean``, which removes the shared-memory files that killed
   processes leave in ``/dev/shm`` (files of live processes are kept).
+- Discovery server (``discovery_server_profile``, ``python -m
+  hetuav_ros.transport.discovery_server``): Fast DDS's own alternative to simple discovery.
+  With simple discovery every participant announces itself to every other and learns every
+  endpoint of every other (traffic and work growing with N squared: 42-57 s to discover 50
+  UAV processes on 2 cores, docs/ROS.md); with a server on ``127.0.0.1:<port>`` every
+  node is a CLIENT (``ROS_DISCOVERY_SERVER``, set by ``dds_environment(discovery_server=)``)
+  that talks to the server only and learns only the endpoints it matches. Data still flows
+  directly between the nodes. The launcher starts one server per mission (default).
 
 Only the profile decides where traffic goes; ``ROS_LOCALHOST_ONLY`` is ignored by Kilted
 and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` caps discovery at 32 participants
@@ -48,14 +56,22 @@ def pick_domain_id() -> int:
 
 
 def dds_environment(domain_id: int | None = None, log_dir: str | os.PathLike | None = None,
-                    base: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment for a ROS 2 process of hetuav (a copy of ``base``, default os.environ)."""
+                    base: dict[str, str] | None = None, discovery_server: str | None = None) -> dict[str, str]:
+    """The environment for a ROS 2 process of hetuav (a copy of ``base``, default os.environ).
+
+    ``discovery_server``: ``127.0.0.1:<port>`` of the mission's discovery server; the process
+    is then one of its clients (no simple discovery)."""
     env = dict(os.environ if base is None else base)
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile_path())
     env["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY",
                 "FASTDDS_ENVIRONMENT_FILE", "ROS_DISCOVERY_SERVER", "FASTDDS_BUILTIN_TRANSPORTS"):
         env.pop(key, None)  # each would override or fight the profile
+    if discovery_server is not None:
+        host, _, port = discovery_server.rpartition(":")
+        if host != "127.0.0.1" or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"discovery server {discovery_server!r}: expected 127.0.0.1:<port> (loopback only)")
+        env["ROS_DISCOVERY_SERVER"] = discovery_server
     if domain_id is not None:
         if not 0 <= int(domain_id) <= 232:
             raise ValueError(f"domain id {domain_id}: Fast DDS allows 0..232")
@@ -107,3 +123,68 @@ def shm_files() -> set[str]:
         return {p.name for p in Path("/dev/shm").iterdir() if p.name.startswith(prefixes)}
     except OSError:
         return set()
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port free on ``host`` now (for a mission's discovery server)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def discovery_server_profile(port: int) -> str:
+    """The Fast DDS XML of a discovery server on ``127.0.0.1:port`` (UDP on ``lo`` only)."""
+    if not 0 < int(port) < 65536:
+        raise ValueError(f"discovery server port {port}: expected 1..65535")
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- hetuav's Fast DDS discovery server: written by hetuav_ros.transport.dds.discovery_server_profile -->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>hetuav_udp_lo</transport_id>
+        <type>UDPv4</type>
+        <interfaces><allowlist><interface name="lo"/></allowlist></interfaces>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="hetuav_discovery_server" is_default_profile="true">
+      <rtps>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <userTransports><transport_id>hetuav_udp_lo</transport_id></userTransports>
+        <defaultUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </defaultUnicastLocatorList>
+        <builtin>
+          <discovery_config><discoveryProtocol>SERVER</discoveryProtocol></discovery_config>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address><port>{int(port)}</port></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def udp_sockets_of(pid: int) -> list[str]:
+    """Local addresses of the UDP sockets process ``pid`` holds, as ``/proc/net/udp`` writes them
+    (hex ``ip:port``, little-endian: 127.0.0.1 is ``0100007F``): to check confinement."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    found = []
+    for table in ("udp", "udp6"):
+        with open(f"/proc/{pid}/net/{table}") as f:
+            for line in f.readlines()[1:]:
+                cols = line.split()
+                if cols[9] in inodes:
+                    found.append(cols[1])
+    return found

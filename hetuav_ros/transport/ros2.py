@@ -18,6 +18,7 @@ on these wheels).
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import rclpy
@@ -84,6 +85,20 @@ class RosTransport(Transport):
 
     def publish(self, topic: str, payload: bytes) -> None:
         self.publisher(topic).publish(String(data=payload.decode("utf-8")))
+
+    def flush(self, topic: str, timeout: float) -> bool:
+        pub = self._pubs.get(topic)
+        if pub is None:
+            return True
+        # A reliable writer drops what is not yet acknowledged when its node goes: a reader
+        # starved of CPU would never hear the last state. Wait for the acks, spinning.
+        deadline = time.monotonic() + timeout
+        while True:
+            if pub.wait_for_all_acked(Duration(seconds=0.05)):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            self.spin_once(0.0)
 
     def subscribe(self, topic: str, on_message: OnMessage) -> None:
         def callback(msg: String) -> None:
