@@ -254,3 +254,45 @@ def test_lockstep_with_the_policy_planner_reproduces_the_simulator(tmp_path):
     res = run_mission(inst, planner="policy", planner_options={"path": str(path)}, seed=3, perturbation=PERTURBED)
     assert without_planner(res.schedule) == without_planner(ref)
     assert res.world.stats.cct_mismatch == 0
+
+
+def test_a_sync_decider_ignores_a_peers_answer_the_world_has_not_applied():
+    """Worked by hand: one task needing skill 0 once, two UAVs that both have it, both free
+    at t = 0. UAV 1 has broadcast a pre-lock on the task (seq 1) but the world, serving UAV 0
+    first, has not applied it (applied = [0, 0]). To the simulator the task still needs
+    UAV 0, so base is illegal for it; a view built on everything heard says the task is
+    covered and base legal. A decider with sync must see the simulator's view."""
+    from hetuav_ros.core.messages import WorldState
+    from hetuav_ros.core.model import Instance, Task, UavType
+    from hetuav_ros.core.view import AT_BASE, OPEN
+    from hetuav_ros.ros.belief import Belief
+
+    inst = Instance(uav_types=(UavType(skills=(1,), base=(0.0, 0.0), count=2),),
+                    tasks=(Task(position=(1.0, 0.0), requirement=(1,), duration=1.0),))
+    b = Belief(inst, 0, SimConfig())
+    b.sense(WorldState(run="r", seq=1, phase="running", t=0.0, digest="d", uav_pos=[[0.0, 0.0]] * 2,
+                       uav_state=[AT_BASE, AT_BASE], uav_rem_exec=[0.0] * 2, uav_rem_flight=[0.0] * 2,
+                       uav_waiting=[0.0] * 2, task_status=[OPEN], task_rem_exec=[1.0], task_runs=[0], t_hist=1.0,
+                       applied=[0, 0]))
+    b.hear(UavBroadcast(run="r", uav=1, seq=1, kind="prelock", t=0.0, target=0, remaining=[0], task_runs=0,
+                        ticket=1))
+    everything = b.view()
+    assert everything.task_remaining[0].tolist() == [0] and everything.mask.tolist() == [True, False]
+    applied = b.view(upto=[0, 0])
+    assert applied.task_remaining[0].tolist() == [1] and applied.mask.tolist() == [False, True]
+    assert applied.uav_target.tolist() == [-1, -1] and everything.uav_target.tolist() == [-1, 0]
+    once_applied = b.view(upto=[0, 1])  # the world applied it: now both agree
+    assert once_applied.mask.tolist() == everything.mask.tolist()
+
+
+def test_free_mode_on_a_crowded_instant_does_not_livelock():
+    """S4 test-set instance 6, policy planner, free mode: before the fix above, UAV 43 chose
+    base again and again (547 refusals) on a view that counted an unapplied peer's pre-lock,
+    and the UAV queued behind it was failed as unresponsive after 10 s."""
+    from hetuav_ros.core.testsets import load_testset
+
+    inst = load_testset("S4", 7)[6]
+    res = run_mission(inst, planner="policy", seed=0, mode="free", time_scale=1000.0, max_wall=120)
+    assert res.outcome == "success" and res.world.stats.unresponsive == []
+    assert res.world.stats.rejected_decisions < 100
+    assert validate_schedule(inst, res.schedule) == []

@@ -21,9 +21,18 @@ the simulator's view exactly; the rules below are the simulator's, read from the
   done or interrupted, failed) it has none.
 - an open task's remaining requirement is its requirement minus the skills of the live
   pre-locks on it, floored at 0; a task that is not open has 0 (``UavView.task_remaining``).
+
+``view(upto=applied)`` reads, for each UAV w, its latest intention with a sequence number
+at most ``upto[w]``: what the world has acted on, and nothing it has not. A decider with
+``sync`` uses it, so that a peer's answer heard but not yet applied (free mode: decided at
+the same instant, later in the simulator's order) cannot make its view differ from the
+simulator's (it did: a UAV saw a task covered by such a pre-lock, chose base, was refused
+because the simulator still needed it, and chose base again, for ever).
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -33,6 +42,8 @@ from ..core.model import Instance
 from ..core.view import EXECUTING, FAILED, NO_TARGET, OPEN, RUNNING, UavView, legal_actions, remaining_requirement
 
 _INTENT_KINDS = ("prelock", "base", "commit", "rollback")
+HISTORY = 32
+"""Intentions kept per UAV for ``view(upto=)`` (a peer is rarely more than one ahead)."""
 
 
 class Belief:
@@ -41,6 +52,8 @@ class Belief:
         n = instance.n
         self.latest: list[UavBroadcast | None] = [None] * n
         """Each UAV's latest intention broadcast (prelock, base, commit or rollback)."""
+        self.history: list[deque[UavBroadcast]] = [deque(maxlen=HISTORY) for _ in range(n)]
+        """Each UAV's latest intentions, oldest first (for ``view(upto=)``)."""
         self.last_seq = np.zeros(n, dtype=np.int64)
         """Highest sequence number heard from each UAV (any kind)."""
         self.heard = np.zeros(n, dtype=bool)
@@ -59,6 +72,7 @@ class Belief:
         self.heard[w] = True
         if msg.kind in _INTENT_KINDS:
             self.latest[w] = msg
+            self.history[w].append(msg)
 
     def sense(self, state: WorldState) -> None:
         """Take in a world state (checked by the codec). Older ones than the current are
@@ -74,9 +88,20 @@ class Belief:
         return bool(np.all(self.last_seq >= np.asarray(applied, dtype=np.int64)))
 
     # ---------------------------------------------------------------- derived knowledge
-    def live_prelock(self, w: int) -> int:
-        """The task UAV w holds a live pre-lock on, or NO_TARGET."""
-        ws, msg = self.world, self.latest[w]
+    def intents(self, upto=None) -> list[UavBroadcast | None]:
+        """Each UAV's latest intention; with ``upto``, its latest with seq <= ``upto[w]``."""
+        if upto is None:
+            return list(self.latest)
+        chosen: list[UavBroadcast | None] = []
+        for w, hist in enumerate(self.history):
+            bound = int(upto[w])
+            chosen.append(next((m for m in reversed(hist) if m.seq <= bound), None))
+        return chosen
+
+    def live_prelock(self, w: int, msg: UavBroadcast | None = None) -> int:
+        """The task UAV w holds a live pre-lock on, or NO_TARGET (``msg``: w's intention to
+        judge, default its latest)."""
+        ws, msg = self.world, (self.latest[w] if msg is None else msg)
         if ws is None or msg is None or msg.kind != "prelock" or ws.uav_state[w] == FAILED:
             return NO_TARGET
         j = msg.target
@@ -84,8 +109,8 @@ class Belief:
             return j
         return NO_TARGET
 
-    def target(self, w: int) -> int:
-        ws, msg = self.world, self.latest[w]
+    def target(self, w: int, msg: UavBroadcast | None = None) -> int:
+        ws, msg = self.world, (self.latest[w] if msg is None else msg)
         if ws is None or msg is None or ws.uav_state[w] == FAILED:
             return NO_TARGET
         if msg.kind == "prelock":
@@ -101,31 +126,34 @@ class Belief:
             return j
         return NO_TARGET
 
-    def task_remaining(self) -> np.ndarray:
+    def task_remaining(self, intents: list[UavBroadcast | None] | None = None) -> np.ndarray:
         """(p, d) an open task's requirement minus the skills of the live pre-locks, floored
         at 0; 0 for tasks not open (the rule of ``Simulator.task_remaining``)."""
         inst = self.inst
+        intents = self.intents() if intents is None else intents
         supply = np.zeros((inst.p, inst.d), dtype=np.int64)
         for w in range(inst.n):
-            j = self.live_prelock(w)
+            j = self.live_prelock(w, intents[w]) if intents[w] is not None else NO_TARGET
             if j != NO_TARGET:
                 supply[j] += inst.uav_skills[w]
         return remaining_requirement(inst.task_req, supply, np.asarray(self.world.task_status))
 
-    def view(self) -> UavView:
-        """This UAV's view now, in the core's terms (``UavView``)."""
+    def view(self, upto=None) -> UavView:
+        """This UAV's view now, in the core's terms (``UavView``); ``upto``: see the module."""
         ws = self.world
         if ws is None:
             raise RuntimeError("no world state received yet")
         inst = self.inst
+        intents = self.intents(upto)
         status = np.asarray(ws.task_status, dtype=np.int64)
-        remaining = self.task_remaining()
+        remaining = self.task_remaining(intents)
         return UavView(
             instance=inst, t=ws.t, uav=self.uav,
             mask=legal_actions(status, remaining, inst.uav_skills[self.uav], self.cfg.plan_mode),
             uav_pos=np.asarray(ws.uav_pos, dtype=np.float64).reshape(inst.n, inst.dim),
             uav_state=np.asarray(ws.uav_state, dtype=np.int64),
-            uav_target=np.array([self.target(w) for w in range(inst.n)], dtype=np.int64),
+            uav_target=np.array([self.target(w, intents[w]) if intents[w] is not None else NO_TARGET
+                                 for w in range(inst.n)], dtype=np.int64),
             uav_rem_exec=np.asarray(ws.uav_rem_exec, dtype=np.float64),
             uav_rem_flight=np.asarray(ws.uav_rem_flight, dtype=np.float64),
             uav_waiting=np.asarray(ws.uav_waiting, dtype=np.float64),

@@ -34,10 +34,13 @@ WORLD_PARAMETERS: dict[str, Any] = {
     "death_grace": 0.45, "status": False, "log_level": "info"}
 """The world process's parameters and their defaults (meanings: ``world_sim``'s docstring)."""
 
-UAV_SPIN_PERIOD = 0.02
-"""Seconds a UAV waits for a message before ticking (hellos, barrier timeouts)."""
-WORLD_SPIN_PERIOD = 0.002
-"""Seconds the world waits for a message before ticking (clock pacing needs a fine grain)."""
+UAV_SPIN_PERIOD = 0.05
+"""Seconds a UAV waits for a message before ticking (hellos, barrier timeouts, the world
+watchdog: none needs a finer grain; every message also ends the wait). Fifty UAV processes
+waking 50 times a second cost about a tenth of this 2-core machine for nothing."""
+WORLD_SPIN_PERIOD = {FREE: 0.002, LOCKSTEP: 0.01}
+"""Seconds the world waits for a message before ticking, by time mode (free mode's clock
+pacing needs a fine grain; lockstep is driven by the answers, ticks only time out)."""
 END_FLUSH_S = 2.0
 """Seconds the world waits at the end for every UAV to acknowledge the final state."""
 EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
@@ -126,7 +129,7 @@ class WorldRole:
             agent.tick()
             self.status()
 
-        run_loop(spin_once, tick, lambda: agent.finished, WORLD_SPIN_PERIOD)
+        run_loop(spin_once, tick, lambda: agent.finished, WORLD_SPIN_PERIOD[agent.mode])
         for _ in range(5):  # the final state again, for UAVs that were busy
             agent.announce_end()
             spin_once(0.02)

@@ -181,7 +181,9 @@ class UavAgent:
             self.log.warning("deciding without having heard %s (barrier timeout)", ", ".join(missing))
         self.request = None
         self.answered = req.ticket
-        view = self.belief.view()
+        # With sync: only what the world has acted on (peers' answers still queued behind
+        # this one in the simulator's order are not in the simulator's view either).
+        view = self.belief.view(upto=ws.applied if req.sync else None)
         action = self.planner.decide(view)
         if not isinstance(action, (int, np.integer)) or not 0 <= action < view.mask.shape[0] or not view.mask[action]:
             self.own_illegal += 1
