@@ -26,6 +26,7 @@ from hetuav_ros.core.generator import generate_scenario  # noqa: E402
 from hetuav_ros.core.validate import validate_schedule  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
 from hetuav_ros.ros.in_process import build_agents, drive  # noqa: E402
+from hetuav_ros.transport.sockets import sockets_of  # noqa: E402
 from hetuav_ros.ros.roles import UAV_PARAMETERS  # noqa: E402
 from hetuav_ros.ros.zenoh_nodes import ZENOH_PARAMETERS, parse_node_args  # noqa: E402
 from hetuav_ros.transport.zenoh import ZenohTransport, decode_clock, encode_clock  # noqa: E402
@@ -84,22 +85,7 @@ def test_config_is_loopback_only_without_multicast():
 
 def _sockets_of(pid: int) -> dict[str, list[str]]:
     """Local and remote addresses (hex ip:port) of the TCP and UDP sockets process ``pid`` holds."""
-    inodes = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    found: dict[str, list[str]] = {}
-    for table in ("tcp", "tcp6", "udp", "udp6"):
-        with open(f"/proc/{pid}/net/{table}") as f:
-            for line in f.readlines()[1:]:
-                cols = line.split()
-                if cols[9] in inodes:
-                    found.setdefault(table, []).extend(cols[1:3])
-    return found
+    return {table: [a for pair in rows for a in pair] for table, rows in sockets_of(pid).items()}
 
 
 def test_sessions_use_loopback_tcp_only(zenoh_net):

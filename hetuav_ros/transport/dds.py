@@ -169,22 +169,9 @@ def discovery_server_profile(port: int) -> str:
 """
 
 
+
 def udp_sockets_of(pid: int) -> list[str]:
-    """Local addresses of the UDP sockets process ``pid`` holds, as ``/proc/net/udp`` writes them
-    (hex ``ip:port``, little-endian: 127.0.0.1 is ``0100007F``): to check confinement."""
-    inodes = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    found = []
-    for table in ("udp", "udp6"):
-        with open(f"/proc/{pid}/net/{table}") as f:
-            for line in f.readlines()[1:]:
-                cols = line.split()
-                if cols[9] in inodes:
-                    found.append(cols[1])
-    return found
+    """Local addresses of the UDP sockets process ``pid`` holds (``sockets.udp_local_addresses``)."""
+    from .sockets import udp_local_addresses
+
+    return udp_local_addresses(pid)
