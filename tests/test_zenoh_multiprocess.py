@@ -28,24 +28,11 @@ from hetuav_ros.core.instance_io import load_instance  # noqa: E402
 from hetuav_ros.core.schedule import load_schedule  # noqa: E402
 from hetuav_ros.core.validate import validate_schedule  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
+from conftest import processes_mentioning  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "scripts" / "launch_swarm.py"
 NETNS = ROOT / "scripts" / "netns_swarm.py"
-
-
-def processes_mentioning(text: str) -> list[int]:
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmd:
-            found.append(int(pid))
-    return found
 
 
 def _has(module: str) -> bool:
@@ -54,19 +41,6 @@ def _has(module: str) -> bool:
     except ImportError:
         return False
     return True
-
-
-@pytest.fixture
-def clean_machine(tmp_path):
-    from hetuav_ros.transport.dds import shm_files
-
-    before = shm_files()
-    yield tmp_path
-    left = processes_mentioning(str(tmp_path))
-    for pid in left:  # only processes of this test's own run (their command line names tmp_path)
-        os.kill(pid, signal.SIGKILL)
-    assert not left, f"processes left behind: {left}"
-    assert not (shm_files() - before), f"shared-memory files left behind: {sorted(shm_files() - before)}"
 
 
 def launch(out: Path, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
