@@ -295,3 +295,38 @@ class OrderFitness:
         """The ``Plan`` of ``order`` (default: the best order scored)."""
         order = self.best_order if order is None else order
         return Plan(self.decoder.decode(order).sequences)
+
+
+def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit: float | None) -> "Plan":
+    """The body of a search planner's ``plan`` (GA, PSO): decode, seed the search with the
+    heuristic orders, run it (or solve exactly when there are at most ``EXACT_SIZE`` tasks),
+    and return the best plan found with its info.
+
+    ``make_search(fitness, size, seeds) -> (pymoo problem, pymoo algorithm)``.
+    """
+    import time
+
+    from pymoo.optimize import minimize
+
+    from .coalition import check_seed
+
+    seed = check_seed(seed)
+    t0 = time.perf_counter()
+    decoder = Decoder(instance, start)
+    fitness = OrderFitness(decoder, start)
+    size = decoder.size
+    seeds = seed_orders(decoder)
+    seed_cost = fitness(seeds[0])
+    generations = 0
+    if size <= EXACT_SIZE:
+        solve_exactly(fitness, size)
+    else:
+        problem, algorithm = make_search(fitness, size, seeds)
+        res = minimize(problem, algorithm, budget_termination(n_gen, time_limit), seed=seed, verbose=False)
+        generations = int(res.algorithm.n_iter) - 1
+    plan = fitness.plan()
+    plan.info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
+                 "generations": generations, "best_cost": float(fitness.best_cost),
+                 "decoder_cost": float(seed_cost), "tasks_planned": size,
+                 "plan_time": time.perf_counter() - t0}
+    return plan

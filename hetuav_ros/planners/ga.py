@@ -21,7 +21,6 @@ Problems with at most ``EXACT_SIZE`` tasks to plan are solved by trying every or
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -31,14 +30,11 @@ from pymoo.core.sampling import Sampling
 from pymoo.operators.crossover.ox import OrderCrossover
 from pymoo.operators.mutation.inversion import InversionMutation
 from pymoo.operators.sampling.rnd import PermutationRandomSampling
-from pymoo.optimize import minimize
 
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
-from .coalition import check_seed
-from .decoding import (EXACT_SIZE, Decoder, OrderFitness, budget_termination, check_budget_int, check_prob,
-                       check_time_limit, seed_orders, solve_exactly)
+from .decoding import OrderFitness, check_budget_int, check_prob, check_time_limit, search_plan
 
 
 class OrderProblem(Problem):
@@ -104,31 +100,14 @@ class GaPlanner(OfflinePlanner):
                 "crossover_prob": self.crossover_prob, "mutation_prob": self.mutation_prob}
 
     def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
-        seed = check_seed(seed)
-        t0 = time.perf_counter()
-        decoder = Decoder(instance, start)
-        fitness = OrderFitness(decoder, start)
-        size = decoder.size
-        seeds = seed_orders(decoder)
-        seed_cost = fitness(seeds[0])
-        generations = 0
-        if size <= EXACT_SIZE:
-            solve_exactly(fitness, size)
-        else:
-            algorithm = GA(
+        def make_search(fitness, size, seeds):
+            return OrderProblem(fitness, size), GA(
                 pop_size=self.pop_size,
                 sampling=SeededPermutationSampling(seeds),
                 crossover=OrderCrossover(prob=self.crossover_prob),
                 mutation=inversion_mutation(self.mutation_prob),
                 eliminate_duplicates=True,
             )
-            res = minimize(OrderProblem(fitness, size), algorithm, budget_termination(self.n_gen, self.time_limit),
-                           seed=seed, verbose=False)
-            generations = int(res.algorithm.n_iter) - 1
-        plan = fitness.plan()
-        plan.info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
-                     "generations": generations, "best_cost": float(fitness.best_cost),
-                     "decoder_cost": float(seed_cost), "tasks_planned": size,
-                     "plan_time": time.perf_counter() - t0}
-        return plan
+
+        return search_plan(instance, seed, start, make_search, self.n_gen, self.time_limit)
 

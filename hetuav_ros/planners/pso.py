@@ -21,7 +21,6 @@ Problems with at most ``EXACT_SIZE`` tasks to plan are solved by trying every or
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -29,15 +28,12 @@ from pymoo.algorithms.soo.nonconvex.pso import PSO
 from pymoo.core.problem import Problem
 from pymoo.core.sampling import Sampling
 from pymoo.operators.sampling.rnd import FloatRandomSampling
-from pymoo.optimize import minimize
 
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
-from .coalition import check_seed
-from .decoding import (EXACT_SIZE, Decoder, OrderFitness, budget_termination, check_budget_int, check_prob,
-                       check_time_limit, keys_from_order, order_from_keys, seed_orders,
-                       solve_exactly)
+from .decoding import (OrderFitness, check_budget_int, check_prob, check_time_limit, keys_from_order, order_from_keys,
+                       search_plan)
 
 
 class KeyProblem(Problem):
@@ -95,25 +91,8 @@ class PsoPlanner(OfflinePlanner):
                 "max_velocity_rate": self.max_velocity_rate}
 
     def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
-        seed = check_seed(seed)
-        t0 = time.perf_counter()
-        decoder = Decoder(instance, start)
-        fitness = OrderFitness(decoder, start)
-        size = decoder.size
-        seeds = seed_orders(decoder)
-        seed_cost = fitness(seeds[0])
-        generations = 0
-        if size <= EXACT_SIZE:
-            solve_exactly(fitness, size)
-        else:
-            algorithm = PSO(pop_size=self.pop_size, sampling=SeededKeySampling(seeds),
-                            max_velocity_rate=self.max_velocity_rate)
-            res = minimize(KeyProblem(fitness, size), algorithm, budget_termination(self.n_gen, self.time_limit),
-                           seed=seed, verbose=False)
-            generations = int(res.algorithm.n_iter) - 1
-        plan = fitness.plan()
-        plan.info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
-                     "generations": generations, "best_cost": float(fitness.best_cost),
-                     "decoder_cost": float(seed_cost), "tasks_planned": size,
-                     "plan_time": time.perf_counter() - t0}
-        return plan
+        def make_search(fitness, size, seeds):
+            return KeyProblem(fitness, size), PSO(pop_size=self.pop_size, sampling=SeededKeySampling(seeds),
+                                                  max_velocity_rate=self.max_velocity_rate)
+
+        return search_plan(instance, seed, start, make_search, self.n_gen, self.time_limit)
