@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import __version__
+from .core.atomic import file_mode
 from .core.errors import HetuavError, InputError
 
 PROG = "hetuav"
@@ -277,7 +278,7 @@ def _write_schedule_outputs(instance, schedule, schedule_path: str | None, gantt
             fd, tmp_png = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent)
             os.close(fd)
             _plot(instance, schedule, tmp_png)
-            os.chmod(tmp_png, _file_mode())  # mkstemp makes 0600; a chart is an ordinary file
+            os.chmod(tmp_png, file_mode())  # mkstemp makes 0600; a chart is an ordinary file
         if schedule_path is not None:
             schedule.save(schedule_path)
             written.append(Path(schedule_path))
@@ -289,13 +290,6 @@ def _write_schedule_outputs(instance, schedule, schedule_path: str | None, gantt
         if tmp_png is not None and os.path.exists(tmp_png):
             os.unlink(tmp_png)
     return written
-
-
-def _file_mode() -> int:
-    """The mode an ordinary new file gets under the current umask (0666 & ~umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
 
 
 def _plot(instance, schedule, path: str | os.PathLike) -> None:

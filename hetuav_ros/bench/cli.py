@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 from ..core.errors import InputError
 from . import report
-from .results import compute_gaps, file_mode, read_results, row_key, write_results
+from .results import compute_gaps, read_results, row_key, write_results
 from .sweep import RESULTS_CSV as RESULTS_CSV_NAME
 from .sweep import RunSpec, run_sweep
 
@@ -357,7 +357,6 @@ def _plots(plan: dict[str, Any], rows: list[dict[str, str]]) -> list[Path]:
                       file=sys.stderr)
                 continue
             png = plot_gantt(instance, load_schedule(path), out / f"gantt_{scen}_{name}.png")
-            os.chmod(png, file_mode())  # plot_gantt's temporary file is private (0600)
             written.append(png)
     return written
 

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from ..core.metrics import METRICS
-from .results import file_mode, typed, write_text_atomic
+from ..core.atomic import replacing
+from .results import typed, write_text_atomic
 
 PERTURBATION_COLUMNS = ("failure_prob", "param_variation", "dynamic_rate")
 EXTRA_STATS: list[tuple[str, str]] = [
@@ -195,17 +195,9 @@ def _figure(width: float, height: float):
 
 def _save(fig, path: str | os.PathLike) -> Path:
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    os.close(fd)
-    try:
+    with replacing(out) as tmp_path:
+        tmp = str(tmp_path)
         fig.savefig(tmp, format="png", bbox_inches="tight")
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return out
 
 

@@ -16,10 +16,10 @@ import io
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable
 
+from ..core.atomic import write_text_atomic
 from ..core.errors import InputError
 from ..core.metrics import METRIC_KEYS
 
@@ -129,29 +129,6 @@ def write_results(path: str | os.PathLike, rows: Iterable[dict[str, Any]]) -> No
     for row in rows:
         w.writerow(text_row(row))
     write_text_atomic(path, buf.getvalue())
-
-
-def file_mode() -> int:
-    """The mode an ordinary new file gets under the current umask (0666 & ~umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` exactly (no newline added) through a temporary file and a rename."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-        os.chmod(tmp, file_mode())  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class Journal:

@@ -7,9 +7,9 @@ backend switch), so it is safe in tests, scripts and headless nodes.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
+from ..core.atomic import replacing
 from ..core.metrics import compute_metrics
 from ..core.model import Instance
 from ..core.schedule import Schedule
@@ -124,14 +124,7 @@ def plot_gantt(instance: Instance, schedule: Schedule, path: str | os.PathLike, 
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
 
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    os.close(fd)
-    try:
+    with replacing(out) as tmp_path:
+        tmp = str(tmp_path)
         fig.savefig(tmp, format="png", bbox_inches="tight")
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return out

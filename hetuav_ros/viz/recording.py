@@ -45,7 +45,6 @@ import os
 import re
 import shutil
 import subprocess
-import tempfile
 import uuid
 from bisect import bisect_right
 from collections import Counter
@@ -54,6 +53,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..core.atomic import replacing
 from ..core.errors import InputError
 from ..core.view import NO_TARGET, TASK_STATE_NAMES, UAV_STATE_NAMES
 
@@ -610,10 +610,8 @@ def record_schedule(instance: Instance, schedule: Schedule, path: str | os.PathL
     times = sorted(t for t in times if 0.0 <= t <= end)
 
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".rrd", dir=out.parent)
-    os.close(fd)
-    try:
+    with replacing(out, suffix=".rrd") as tmp_path:
+        tmp = str(tmp_path)
         with MissionRecorder(tmp, recording_id=recording_id, app_id=app_id, role="world", flush_each=False,
                              batch_all=True) as rec:
             rec.log_instance(instance)
@@ -633,19 +631,7 @@ def record_schedule(instance: Instance, schedule: Schedule, path: str | os.PathL
                     else:
                         rec.log_event(e.t, e.kind, e.uav, e.task)
             rec.log_metrics(schedule.metrics)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return out
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
 
 
 def _uav_at(segments, starts: list[float], t: float, base) -> tuple[list[float], str, int]:
@@ -743,10 +729,8 @@ def merge_recordings(paths: Sequence[str | os.PathLike], out: str | os.PathLike,
             raise InputError("part", str(p), "no such file")
         if p.resolve() == out.resolve():
             raise InputError("out", str(out), "is also one of the parts")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".rrd", dir=out.parent)
-    os.close(fd)
-    try:
+    with replacing(out, suffix=".rrd") as tmp_path:
+        tmp = str(tmp_path)
         _cli(["rrd", "merge", *map(str, parts), "-o", tmp], f"merging {len(parts)} parts into {out}")
         _cli(["rrd", "verify", tmp], f"verifying the merged {out}")
         recs, _ = _stores(Path(tmp))
@@ -754,12 +738,6 @@ def merge_recordings(paths: Sequence[str | os.PathLike], out: str | os.PathLike,
             found = sorted((r.application_id, r.recording_id) for r in recs)
             raise RecordingError(f"parts {', '.join(map(str, parts))} belong to {len(recs)} different recordings "
                                  f"(application id, recording id): {found}; give every process the same ids")
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     if delete_parts:
         for p in parts:
             p.unlink()
