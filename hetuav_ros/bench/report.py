@@ -209,7 +209,9 @@ def plot_makespan_boxes(rows: list[dict[str, str]], labels: Sequence[str], path:
     ax = fig.add_subplot()
     ax.boxplot([d if d else [math.nan] for d in data], showmeans=True)
     ax.set_xticks(range(1, len(labels) + 1))
-    ax.set_xticklabels([f"{lab}\n(n={len(d)})" for lab, d in zip(labels, data)], fontsize=8)
+    # "ga {options}": the options on a line of their own, so that neighbouring labels never overlap
+    ax.set_xticklabels([f"{lab.replace(' {', chr(10) + '{')}\n(n={len(d)})" for lab, d in zip(labels, data)],
+                       fontsize=8)
     ax.set_ylabel("makespan")
     ax.set_title(title, fontsize=10)
     ax.grid(axis="y", color="#eeeeee")
