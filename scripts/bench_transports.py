@@ -12,9 +12,9 @@ learning it is free to the world receiving its broadcast answer (p50 / p99, targ
 20 ms over Zenoh; it includes the planner's decision, so it bounds the broadcast latency
 from above), the ticket round trip, the mission's result. Transports alternate per mission
 (zenoh, ros2, zenoh, ...) so that both see the same machine load. ``zenoh-router``: Zenoh
-through a router the launcher starts (clients) instead of peers. ``ros2``: DDS with the
-mission's discovery server (the launcher's default); ``ros2-simple``: Fast DDS's simple
-discovery.
+through a router the launcher starts (clients) instead of peers. ``ros2``: DDS with simple
+discovery (the launcher's default); ``ros2-server``: with the mission's Fast DDS discovery
+server (``--dds-discovery server``).
 
 Writes --json (default out/bench_transports.json) and prints a markdown table, one column per
 transport, ready for docs/BENCHMARKS.md. Needs eclipse-zenoh (requirements/zenoh.txt) and,
@@ -40,7 +40,7 @@ TRANSPORTS = {
     "zenoh": {"transport": "zenoh"},
     "zenoh-router": {"transport": "zenoh", "zenoh_router": True},
     "ros2": {"transport": "ros2"},
-    "ros2-simple": {"transport": "ros2", "dds_discovery": "simple"},
+    "ros2-server": {"transport": "ros2", "dds_discovery": "server"},
     "mixed": {"transport": "mixed"},
 }
 

@@ -82,9 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("ros2", "zenoh", "mixed"), default="ros2",
                    help="ros2: every node on ROS 2 / DDS; zenoh: every node on Zenoh; mixed: the world and the "
                         "UAVs not in --ros2-uavs on Zenoh, those on ROS 2, with a bridge (default ros2)")
-    p.add_argument("--dds-discovery", choices=("server", "simple"), default="server",
-                   help="DDS discovery: server = a Fast DDS discovery server for this mission on 127.0.0.1, every "
-                        "node its client (default); simple = every participant meets every other (docs/ROS.md)")
+    p.add_argument("--dds-discovery", choices=("simple", "server"), default="simple",
+                   help="DDS discovery: simple = every participant meets every other (default); server = a Fast "
+                        "DDS discovery server for this mission on 127.0.0.1, every node its client (experimental: "
+                        "faster at 50 UAVs, but one UAV was sometimes never discovered; docs/ROS.md)")
     p.add_argument("--zenoh-router", action="store_true",
                    help="start a Zenoh router (on tcp/127.0.0.1) and run every Zenoh node as its client")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",

@@ -51,7 +51,7 @@ def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_ma
     assert "mission COMPLETE" in r.stdout
     summary = json.loads((out / "metrics.json").read_text())
     assert summary["mission_complete"] and summary["schedule_valid"]
-    assert summary["transport"]["dds_discovery"].startswith("127.0.0.1:")  # the mission's discovery server
+    assert summary["transport"]["dds_discovery"] == "simple"  # the default
     kill = summary["kills"][0]
     noticed = summary["deployment"]["failures_noticed"]["uav_2"]
     assert kill["uav"] == 2 and kill["t"] >= 4.0
@@ -119,3 +119,14 @@ def test_discovery_server_binds_loopback_only_and_refuses_other_hosts(tmp_path):
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=10) == 0
 
+
+
+def test_a_mission_through_the_discovery_server_completes(clean_machine):
+    out = clean_machine / "run"
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy",
+           "--dds-discovery", "server", "-o", str(out), "--timeout", "150"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=200)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["mission_complete"] and summary["transport"]["dds_discovery"].startswith("127.0.0.1:")
+    assert (out / "logs" / "discovery_server.log").is_file()

@@ -5,11 +5,12 @@ so no install step is needed), with their output in ``<out>/logs/``, over one of
 transports:
 
 - ``ros2``: ``world_sim`` and ``uav_node`` (ROS 2), confined to loopback by the project's
-  Fast DDS profile on a domain id of its own. ``dds_discovery="server"`` (default): the
-  launcher first starts a Fast DDS discovery server for the mission
+  Fast DDS profile on a domain id of its own. ``dds_discovery="simple"`` (default): Fast
+  DDS's simple discovery (every participant meets every other); ``"server"``
+  (experimental): the launcher first starts a Fast DDS discovery server for the mission
   (``transport.discovery_server``, on ``127.0.0.1:<free UDP port>``) and every DDS process
-  is its client; ``"simple"``: Fast DDS's simple discovery (every participant meets every
-  other; slower to discover at 50 processes, docs/ROS.md);
+  is its client: faster discovery at 50 processes, but in 2 of 7 such runs one UAV was
+  never discovered (docs/ROS.md);
 - ``zenoh``: the same roles over Zenoh (``zenoh_nodes world|uav``). Peer mode by default:
   the world listens on ``tcp/127.0.0.1:<free port>``, every UAV listens on
   ``tcp/127.0.0.1:0`` and connects to it (then meets the others by gossip); multicast
@@ -135,7 +136,7 @@ class Swarm:
                  discovery_timeout: float = 120.0, decision_timeout: float = 10.0, death_grace: float | None = None,
                  python: str = sys.executable, echo_status: bool = False, transport: str = "ros2",
                  zenoh_router: bool = False, zenoh_connect: list[str] = (), ros2_uavs: list[int] | None = None,
-                 place: Callable[[str], Placement] | None = None, dds_discovery: str = "server"):
+                 place: Callable[[str], Placement] | None = None, dds_discovery: str = "simple"):
         if transport not in TRANSPORTS:
             raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
         if dds_discovery not in DDS_DISCOVERY:
