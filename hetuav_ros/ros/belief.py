@@ -98,10 +98,10 @@ class Belief:
             chosen.append(next((m for m in reversed(hist) if m.seq <= bound), None))
         return chosen
 
-    def live_prelock(self, w: int, msg: UavBroadcast | None = None) -> int:
-        """The task UAV w holds a live pre-lock on, or NO_TARGET (``msg``: w's intention to
-        judge, default its latest)."""
-        ws, msg = self.world, (self.latest[w] if msg is None else msg)
+    def live_prelock(self, w: int, msg: UavBroadcast | None) -> int:
+        """The task UAV w holds a live pre-lock on, judged on its intention ``msg`` (one of
+        ``intents()``; None: it has said nothing), or NO_TARGET."""
+        ws = self.world
         if ws is None or msg is None or msg.kind != "prelock" or ws.uav_state[w] == FAILED:
             return NO_TARGET
         j = msg.target
@@ -109,8 +109,9 @@ class Belief:
             return j
         return NO_TARGET
 
-    def target(self, w: int, msg: UavBroadcast | None = None) -> int:
-        ws, msg = self.world, (self.latest[w] if msg is None else msg)
+    def target(self, w: int, msg: UavBroadcast | None) -> int:
+        """UAV w's target judged on its intention ``msg`` (as ``live_prelock``), or NO_TARGET."""
+        ws = self.world
         if ws is None or msg is None or ws.uav_state[w] == FAILED:
             return NO_TARGET
         if msg.kind == "prelock":
@@ -133,7 +134,7 @@ class Belief:
         intents = self.intents() if intents is None else intents
         supply = np.zeros((inst.p, inst.d), dtype=np.int64)
         for w in range(inst.n):
-            j = self.live_prelock(w, intents[w]) if intents[w] is not None else NO_TARGET
+            j = self.live_prelock(w, intents[w])
             if j != NO_TARGET:
                 supply[j] += inst.uav_skills[w]
         return remaining_requirement(inst.task_req, supply, np.asarray(self.world.task_status))
@@ -152,8 +153,7 @@ class Belief:
             mask=legal_actions(status, remaining, inst.uav_skills[self.uav], self.cfg.plan_mode),
             uav_pos=np.asarray(ws.uav_pos, dtype=np.float64).reshape(inst.n, inst.dim),
             uav_state=np.asarray(ws.uav_state, dtype=np.int64),
-            uav_target=np.array([self.target(w, intents[w]) if intents[w] is not None else NO_TARGET
-                                 for w in range(inst.n)], dtype=np.int64),
+            uav_target=np.array([self.target(w, intents[w]) for w in range(inst.n)], dtype=np.int64),
             uav_rem_exec=np.asarray(ws.uav_rem_exec, dtype=np.float64),
             uav_rem_flight=np.asarray(ws.uav_rem_flight, dtype=np.float64),
             uav_waiting=np.asarray(ws.uav_waiting, dtype=np.float64),

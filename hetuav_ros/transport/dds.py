@@ -17,7 +17,8 @@ No rclpy import: the launch script and the tests call this before any ROS proces
   UAV processes on 2 cores, docs/ROS.md); with a server on ``127.0.0.1:<port>`` every
   node is a CLIENT (``ROS_DISCOVERY_SERVER``, set by ``dds_environment(discovery_server=)``)
   that talks to the server only and learns only the endpoints it matches. Data still flows
-  directly between the nodes. The launcher starts one server per mission (default).
+  directly between the nodes. The launcher starts one server per mission with
+  ``--dds-discovery server`` (experimental; simple discovery is the default, docs/ROS.md).
 
 Only the profile decides where traffic goes; ``ROS_LOCALHOST_ONLY`` is ignored by Kilted
 and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` caps discovery at 32 participants

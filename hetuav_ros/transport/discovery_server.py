@@ -1,6 +1,6 @@
 """A Fast DDS discovery server for one mission, on ``127.0.0.1:<port>`` (loopback only).
 
-Run by the launcher (``launch.Swarm``, ``--dds-discovery server``, the default) before the
+Run by the launcher (``launch.Swarm``, ``--dds-discovery server``; experimental, not the default) before the
 nodes, which it makes clients of this server (``ROS_DISCOVERY_SERVER``)::
 
     python -m hetuav_ros.transport.discovery_server --port 17811 --profile-dir out/logs
