@@ -39,3 +39,31 @@ def clean_machine(tmp_path):
     clean_shm()  # files of processes the launcher SIGKILLed on purpose (fastdds keeps live ones)
     assert not left, f"processes left behind: {left}"
     assert not (shm_files() - before), f"shared-memory files left behind: {sorted(shm_files() - before)}"
+
+
+def check_killed_mission(out: Path, victim: int, notice_within_s: float):
+    """The checks every kill-a-UAV mission shares (launch_swarm's output folder ``out``):
+    the mission completed with a valid schedule, the victim was SIGKILLed at or after its
+    planned time and noticed within ``notice_within_s`` wall seconds, its timeline ends
+    failed, and every other UAV process exited 0. Returns (summary, instance, schedule)."""
+    import json
+
+    from hetuav_ros.core.instance_io import load_instance
+    from hetuav_ros.core.schedule import load_schedule
+    from hetuav_ros.core.validate import validate_schedule
+
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["mission_complete"] and summary["schedule_valid"]
+    kill = summary["kills"][0]
+    noticed = summary["deployment"]["failures_noticed"][f"uav_{victim}"]
+    assert kill["uav"] == victim and kill["t"] >= kill["planned_t"]
+    assert noticed["wall"] - kill["wall"] < notice_within_s, \
+        f"a killed UAV must be noticed within {notice_within_s} s of wall time"
+    inst = load_instance(out / "instance.json")
+    sched = load_schedule(out / "schedule.json")
+    assert validate_schedule(inst, sched) == []
+    assert sched.uavs[victim].segments[-1].kind == "failed"
+    codes = summary["processes"]["uav_exit_codes"]
+    assert codes[f"uav_{victim}"] == -signal.SIGKILL
+    assert all(c == 0 for u, c in codes.items() if u != f"uav_{victim}")
+    return summary, inst, sched

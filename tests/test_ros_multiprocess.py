@@ -19,10 +19,7 @@ import pytest
 
 pytest.importorskip("rclpy", reason="rclpy is not installed: bash scripts/setup_env.sh ros")
 
-from hetuav_ros.core.instance_io import load_instance  # noqa: E402
-from hetuav_ros.core.schedule import load_schedule  # noqa: E402
-from hetuav_ros.core.validate import validate_schedule  # noqa: E402
-from conftest import processes_mentioning  # noqa: E402
+from conftest import check_killed_mission, processes_mentioning  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -49,22 +46,11 @@ def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_ma
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=200, env=env)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     assert "mission COMPLETE" in r.stdout
-    summary = json.loads((out / "metrics.json").read_text())
-    assert summary["mission_complete"] and summary["schedule_valid"]
+    summary, inst, sched = check_killed_mission(out, victim=2, notice_within_s=1.0)
     assert summary["transport"]["dds_discovery"] == "simple"  # the default
-    kill = summary["kills"][0]
-    noticed = summary["deployment"]["failures_noticed"]["uav_2"]
-    assert kill["uav"] == 2 and kill["t"] >= 4.0
-    assert noticed["wall"] - kill["wall"] < 1.0, "a killed UAV must be noticed within 1 s of wall time"
-    inst = load_instance(out / "instance.json")
-    sched = load_schedule(out / "schedule.json")
-    assert validate_schedule(inst, sched) == []
-    assert sched.uavs[2].segments[-1].kind == "failed"
     assert any(e.kind == "failure" and e.uav == 2 for e in sched.events)
     assert all(t.status == "done" for t in sched.tasks)  # the survivors covered everything
     assert summary["deployment"]["cct"]["mismatch"] == 0
-    assert summary["processes"]["uav_exit_codes"]["uav_2"] == -signal.SIGKILL
-    assert all(c == 0 for u, c in summary["processes"]["uav_exit_codes"].items() if u != "uav_2")
     if record:
         from hetuav_ros.viz.recording import verify_recording
 

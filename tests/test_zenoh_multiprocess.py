@@ -28,7 +28,7 @@ from hetuav_ros.core.instance_io import load_instance  # noqa: E402
 from hetuav_ros.core.schedule import load_schedule  # noqa: E402
 from hetuav_ros.core.validate import validate_schedule  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-from conftest import processes_mentioning  # noqa: E402
+from conftest import check_killed_mission, processes_mentioning  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "scripts" / "launch_swarm.py"
@@ -88,18 +88,7 @@ def test_kill_through_a_router_noticed_within_200_ms(clean_machine):
         args += ["--record", str(out / "mission.rrd")]
     r = launch(out, *args)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
-    summary = json.loads((out / "metrics.json").read_text())
-    assert summary["mission_complete"] and summary["schedule_valid"]
-    kill = summary["kills"][0]
-    noticed = summary["deployment"]["failures_noticed"]["uav_2"]
-    assert kill["uav"] == 2 and kill["t"] >= 4.0
-    assert noticed["wall"] - kill["wall"] < 0.2, "a killed UAV must be noticed within 200 ms over Zenoh"
-    inst = load_instance(out / "instance.json")
-    sched = load_schedule(out / "schedule.json")
-    assert validate_schedule(inst, sched) == []
-    assert sched.uavs[2].segments[-1].kind == "failed"
-    assert summary["processes"]["uav_exit_codes"]["uav_2"] == -signal.SIGKILL
-    assert all(c == 0 for u, c in summary["processes"]["uav_exit_codes"].items() if u != "uav_2")
+    summary, inst, sched = check_killed_mission(out, victim=2, notice_within_s=0.2)  # 200 ms over Zenoh
     assert "listening on tcp/127.0.0.1:" in (out / "logs" / "zenoh_router.log").read_text()
     if record:
         from hetuav_ros.viz.recording import verify_recording
