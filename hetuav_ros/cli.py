@@ -26,6 +26,7 @@ from typing import Any, Sequence
 from . import __version__
 from .core.atomic import file_mode
 from .core.errors import HetuavError, InputError
+from .planners.base import option_value
 
 PROG = "hetuav"
 
@@ -152,10 +153,7 @@ def _planner_options(pairs: list[str] | None) -> dict[str, Any]:
         key, sep, raw = pair.partition("=")
         if not sep or not key.isidentifier():
             raise CliError(f"--planner-opt = {pair!r}: expected KEY=VALUE, e.g. n_samples=10")
-        try:
-            options[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            options[key] = raw
+        options[key] = option_value(raw)
     return options
 
 

@@ -99,6 +99,22 @@ def test_imitation_lowers_cross_entropy():
     assert after < before
 
 
+def test_a_plan_teacher_per_episode_slot():
+    """Four episodes run in lockstep, each with its own plan: every recorded episode is exactly
+    the teacher's own run of that instance (one shared teacher would mix up the plans)."""
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.planners import run_episode
+    from hetuav_ros.planners.base import make_teacher
+
+    cfg = small_cfg("--scenarios", "S1,S2")
+    _, eps = collect(cfg, 200, teacher="dispatch")
+    assert len(eps) >= 4
+    for e in eps:
+        ref = run_episode(generate_scenario(e.scenario, e.seed), make_teacher("dispatch"), seed=e.seed)
+        assert e.metrics["makespan"] == pytest.approx(ref.metrics["makespan"])
+        assert e.decisions == ref.metrics["decisions"]
+
+
 def test_minibatches_are_whole_chunks_of_one_scenario():
     cfg = small_cfg("--scenarios", "S1,S2", "--seq-len", "2")
     _, eps = collect(cfg, 200)
@@ -127,6 +143,8 @@ def test_config_parsing():
     assert d["penalty_start"] == -0.5 and d["penalty_end"] == -0.1
     with pytest.raises(InputError):
         ppo.parse_args(["--scenarios", "S9"])
+    with pytest.raises(InputError, match="--bc-teacher"):
+        ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "ga:n_gen=0"])
     assert ppo.main(["--scenarios", "S9"]) == 2
     for f in ppo.fields(ppo.TrainConfig):
         assert f.metadata.get("help"), f.name

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..core.errors import InputError
+from ..planners.base import option_value
 from . import report
 from .results import compute_gaps, read_results, row_key, write_results
 from .sweep import RESULTS_CSV as RESULTS_CSV_NAME
@@ -225,11 +226,7 @@ def _planner_options(items: Sequence[str], planners: Sequence[str]) -> dict[str,
             raise _error("--planner-opt", item, "expected NAME.KEY=VALUE, e.g. ga.n_gen=50")
         if name not in planners:
             raise _error("--planner-opt", item, f"planner {name!r} is not in --planners ({' '.join(planners)})")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        out.setdefault(name, {})[key] = value
+        out.setdefault(name, {})[key] = option_value(text)
     return out
 
 

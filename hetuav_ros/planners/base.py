@@ -92,6 +92,47 @@ class PlanFollower(OnlinePlanner):
         return 0
 
 
+class PlanTeacher(OnlinePlanner):
+    """An offline planner's plan followed under the ONLINE rules (CCT on, online legality):
+    the imitation teacher of the policy (``TrainConfig.bc_teacher``), and a way to see how
+    much of a plan's quality survives decentralised execution.
+
+    At each decision UAV u takes the first task of its planned sequence that is still open
+    and that it still contributes to (``view.mask``); a task rolled back by CCT stays open,
+    so u returns to it. When its sequence has nothing left, u goes home if it may; the online
+    rule forbids going home while a legal task exists, and then ``fallback`` (greedy) decides.
+    """
+
+    kind = "online"
+
+    def __init__(self, planner: "OfflinePlanner", fallback: OnlinePlanner | None = None):
+        if planner.kind != "offline":
+            raise InputError("teacher", planner.name, "PlanTeacher wraps an offline planner")
+        self.planner = planner
+        self.name = f"plan:{planner.name}"
+        if fallback is None:
+            from .simple import GreedyPlanner
+            fallback = GreedyPlanner()
+        self.fallback = fallback
+        self.plan: Plan | None = None
+
+    def settings(self) -> dict[str, Any]:
+        return {"planner": self.planner.name, **self.planner.settings()}
+
+    def reset(self, instance: Instance, seed: int) -> None:
+        self.plan = self.planner.plan(instance, seed)
+        self.plan.check(instance)
+        self.fallback.reset(instance, seed)
+
+    def decide(self, view: UavView) -> int:
+        assert self.plan is not None, "reset first"
+        mask = view.mask
+        for j in self.plan.sequences[view.uav]:
+            if mask[j + 1]:
+                return j + 1
+        return 0 if mask[0] else self.fallback.decide(view)
+
+
 @dataclass(frozen=True)
 class PlanOutcome:
     makespan: float
@@ -166,6 +207,31 @@ def get_planner(name: str, **options) -> OnlinePlanner | OfflinePlanner:
         return _REGISTRY[name](**options)
     except TypeError as e:
         raise InputError(f"planner {name} options", options, str(e)) from None
+
+
+def option_value(raw: str) -> Any:
+    """A planner option's value as written on a command line: JSON (``10``, ``"p.npz"``,
+    ``true``) or else the bare string."""
+    import json
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError:
+        return raw
+
+
+def make_teacher(spec: str) -> OnlinePlanner:
+    """The imitation teacher named by ``spec``: ``NAME`` or ``NAME:KEY=VALUE,KEY=VALUE``
+    (planner options, e.g. ``ga:n_gen=10``). An offline planner is wrapped in a
+    ``PlanTeacher`` (its plan followed under the online rules)."""
+    name, _, opts = str(spec).partition(":")
+    options: dict[str, Any] = {}
+    for pair in filter(None, opts.split(",")):
+        key, eq, raw = pair.partition("=")
+        if not eq or not key.isidentifier():
+            raise InputError("bc_teacher", spec, "expected NAME or NAME:KEY=VALUE,KEY=VALUE, e.g. ga:n_gen=10")
+        options[key] = option_value(raw)
+    planner = get_planner(name, **options)
+    return PlanTeacher(planner) if planner.kind == "offline" else planner
 
 
 def run_episode(instance: Instance, planner: OnlinePlanner | OfflinePlanner, seed: int = 0,

@@ -114,9 +114,10 @@ class TrainConfig:
     save_every: int = _f(10, "checkpoint (and redraw the curve) every this many updates")
     eval_every: int = _f(5, "greedy evaluation on fixed validation seeds every this many updates (0 = never)")
     eval_episodes: int = _f(16, "validation episodes per scenario (training seeds 900000+k, never test seeds)")
-    bc_updates: int = _f(0, "imitation warm start: rounds of greedy-teacher data (buffer_size decisions each)")
+    bc_updates: int = _f(0, "imitation warm start: rounds of teacher data (buffer_size decisions each)")
     bc_epochs: int = _f(4, "passes over each imitation round")
-    bc_teacher: str = _f("greedy", "planner imitated in the warm start")
+    bc_teacher: str = _f("greedy", "planner imitated in the warm start: NAME or NAME:KEY=VALUE,... (an offline "
+                                   "planner, e.g. ga:n_gen=10, has its plan followed under the online rules)")
     init_from: str = _f("", "start from the weights of this policy file (no optimizer state)")
     resume: str = _f("", "resume this checkpoint (weights, optimizer, progress, config)")
     progress: bool = _f(True, "tqdm progress bar")
@@ -143,6 +144,12 @@ class TrainConfig:
         for name in ("buffer_size", "update_epochs", "minibatch_size", "seq_len", "envs_per_worker", "save_every"):
             if getattr(self, name) < 1:
                 raise InputError(f"--{name.replace('_', '-')}", getattr(self, name), "must be >= 1")
+        if self.bc_updates > 0:
+            from ..planners.base import make_teacher
+            try:  # a bad teacher fails here, not after the first rollout
+                make_teacher(self.bc_teacher)
+            except InputError as e:
+                raise InputError("--bc-teacher", self.bc_teacher, str(e)) from None
         self.scenario_list, self.weight_list = sc, w
         self.num_updates = max(1, self.total_steps // self.buffer_size)
         return self

@@ -14,7 +14,9 @@ reward R = -T - W (Equation 2). Rewards are exactly the env's (``last()`` gives 
 agent earned since its previous action).
 
 ``teacher="greedy"`` takes the greedy planner's actions instead (imitation warm start);
-the policy still runs, so values and states are recorded the same way.
+an offline planner (``teacher="ga:n_gen=10"``) has its plan followed under the online rules
+(``planners.base.PlanTeacher``). The policy still runs, so values and states are recorded
+the same way.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ class _Slot:
         self.env: HetuavEnv | None = None
         self.episode: Episode | None = None
         self.h = self.c = None
+        self.teacher = None
 
 
 class RolloutWorker:
@@ -80,10 +83,9 @@ class RolloutWorker:
         self._envs: dict[str, HetuavEnv] = {}
         self.policy: NumpyPolicy | None = None
         self._fixed: list[tuple[str, int]] | None = None
-        self.teacher = None
-        if teacher is not None:
-            from ..planners import get_planner
-            self.teacher = get_planner(teacher)
+        self.teacher = teacher
+        """Teacher spec (``planners.base.make_teacher``); each slot has its own teacher (a plan
+        teacher holds the plan of its slot's episode)."""
 
     def set_weights(self, weights: dict[str, np.ndarray]) -> None:
         self.policy = NumpyPolicy(self.model, weights)
@@ -114,7 +116,10 @@ class RolloutWorker:
         slot.episode = Episode(sc, seed, [[] for _ in range(n)])
         slot.h, slot.c = self.policy.initial_state(n)
         if self.teacher is not None:
-            self.teacher.reset(env.instance, seed)
+            if slot.teacher is None:
+                from ..planners.base import make_teacher
+                slot.teacher = make_teacher(self.teacher)
+            slot.teacher.reset(env.instance, seed)
 
     def collect(self, min_decisions: int, penalty: float, greedy: bool = False,
                 episodes: list[tuple[str, int]] | None = None) -> list[Episode]:
@@ -182,7 +187,7 @@ class RolloutWorker:
                 slot = self._slots[i]
                 a = int(actions[k])
                 if self.teacher is not None:
-                    a = int(self.teacher.decide(slot.env.unwrapped.sim.view(u)))
+                    a = int(slot.teacher.decide(slot.env.unwrapped.sim.view(u)))
                 slot.episode.sequences[u].append(Decision(frames[k], h0[k], c0[k], a,
                                                           float(logits[k, a] - lse[k]), float(values[k])))
                 slot.h[u], slot.c[u] = h1[k], c1[k]
