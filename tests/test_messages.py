@@ -105,6 +105,28 @@ def test_each_refusal_names_its_reason():
                                    "duplicate", "reordered"}
 
 
+def test_world_states_are_addressed_and_the_filter_reads_the_address():
+    import re
+
+    from hetuav_ros.core.messages import ADDRESS_ALL, address, addressees
+
+    enc, w = codec.encode, codec.decode_world
+    assert address(None) == ADDRESS_ALL and address([3, 1, 3]) == "|1|3|" and address([]) == "|"
+    assert addressees("|1|3|", N) == [1, 3] and addressees("*", N) == list(range(N)) and addressees("|", N) == []
+    assert reason(w, enc(world(to=f"|1|{N}|"))) == "unknown_uav"
+    for bad in ("3", "|a|", "1|", "", "|1||"):
+        assert reason(w, enc(world(to=bad))) == "malformed", bad
+    assert w(enc(world(to="|0|2|"))).to == "|0|2|"
+    # the filter: the whole encoded text matches iff the state names that UAV or everyone
+    want = {"*": {0, 1, 2, 3}, "|1|3|": {1, 3}, "|3|": {3}, "|": set(), "|13|": set()}
+    for to, members in want.items():
+        data = enc(world(to=to))
+        got = {u for u in range(N) if re.fullmatch(codec.world_filter(u).encode(), data, re.DOTALL)}
+        assert got == members, to
+    assert not re.fullmatch(codec.world_filter(1).encode(), enc(prelock()), re.DOTALL)
+    assert "'" not in codec.world_filter(12)   # it travels quoted in a DDS filter parameter
+
+
 def _mutations(rng: random.Random, good: list[bytes]) -> bytes:
     """One message that may or may not be valid: a mutation of a good one, or noise."""
     base = rng.choice(good)
@@ -122,7 +144,7 @@ def _mutations(rng: random.Random, good: list[bytes]) -> bytes:
     obj = json.loads(base)
     key = rng.choice(list(obj))
     junk = [None, -1, 0, 1, 2**63, -2**70, 1e308, -1e-300, "", "x" * 300, [], {}, [1, "a"], True, 3.5,
-            [[0.1]], [[1e300, -1e300]] * 3, "hetuav.world_state/1", "hetuav.uav_broadcast/9"]
+            [[0.1]], [[1e300, -1e300]] * 3, "hetuav.world_state/1", "hetuav.uav_broadcast/9", "*", "|1|"]
     if kind in (3, 4, 5):
         obj[key] = rng.choice(junk)
     elif kind == 6:

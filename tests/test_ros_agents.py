@@ -57,6 +57,18 @@ def test_lockstep_reproduces_the_in_process_schedule(scenario, seed, pert, cfg):
     assert res.world.msgs.rejected == {} and all(u.msgs.rejected == {} for u in res.uavs)
 
 
+def test_uavs_hear_only_the_world_states_that_concern_them():
+    """Addressed world states: on S4 each UAV receives a small part of what the world
+    publishes, and the mission is still exactly the in-process simulator's."""
+    inst = generate_scenario("S4", 0)
+    ref = run_episode(inst, get_planner("greedy"), seed=0)
+    res = run_mission(inst, planner="greedy", seed=0)
+    assert without_planner(res.schedule) == without_planner(ref)
+    heard = [u.msgs.accepted.get("world", 0) for u in res.uavs]
+    assert max(heard) < res.world.seq / 4, (max(heard), res.world.seq)
+    assert min(heard) >= 2  # at least the first state and the final one
+
+
 class ViewChecker(OnlinePlanner):
     """Greedy, but first checks the view from messages against the simulator's ground truth."""
 

@@ -11,8 +11,10 @@ JSON Schema in ``msg_schemas/`` (``tests/test_messages.py`` checks they agree):
     started with it), ``rollback`` (its countdown expired). Each with its id and a
     sequence number, strictly increasing per UAV.
 
-``WorldState`` (``hetuav.world_state/1``), world simulator -> everyone
-    What sensors see at simulation time ``t``: UAV positions and physical states, task
+``WorldState`` (``hetuav.world_state/2``), world simulator -> the UAVs it concerns
+    ``to`` names the UAVs a state concerns (``address``), or ``"*"`` for all; a transport
+    may deliver only those (``Codec.world_filter``: ROS 2 content-filtered topics), so
+    fifty UAV processes are not all woken by every state. What sensors see at simulation time ``t``: UAV positions and physical states, task
     states and start counts, the mean gathering time; which UAVs are free to decide
     (``deciders``, each with a ticket); decisions it refused (``rejected``); and, per
     UAV, the last broadcast it has applied (``applied``), so a decider can wait until it
@@ -37,7 +39,8 @@ from typing import Annotated, Literal
 import msgspec
 
 BROADCAST_SCHEMA = "hetuav.uav_broadcast/1"
-WORLD_SCHEMA = "hetuav.world_state/1"
+WORLD_SCHEMA = "hetuav.world_state/2"
+"""Version 2 added ``to`` (the addressees) as the first field after the schema id."""
 
 MAX_MESSAGE_BYTES = 1 << 20
 """Larger payloads are refused before parsing (a world state of 1000 UAVs is ~100 kB)."""
@@ -110,9 +113,29 @@ class Rejection(msgspec.Struct, forbid_unknown_fields=True):
     reason: _Str
 
 
-class WorldState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=WORLD_SCHEMA):
+ADDRESS_ALL = "*"
+_ADDRESS_PATTERN = r"^(\*|\|([0-9]+\|)*)$"
+
+
+def address(uavs) -> str:
+    """The ``to`` of a world state for these UAV ids (``"|3|7|"``, ``"|"`` for none); None: everyone (``"*"``)."""
+    if uavs is None:
+        return ADDRESS_ALL
+    ids = sorted({int(u) for u in uavs})
+    return "|" + "".join(f"{u}|" for u in ids)
+
+
+def addressees(to: str, n: int) -> list[int]:
+    """The UAV ids a ``to`` names (every id for ``"*"``)."""
+    return list(range(n)) if to == ADDRESS_ALL else [int(x) for x in to.strip("|").split("|") if x]
+
+
+class WorldState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=WORLD_SCHEMA, kw_only=True):
     """The world simulator's sensed state at simulation time ``t`` (arrays: n UAVs, p tasks)."""
 
+    to: Annotated[str, msgspec.Meta(max_length=8 * MAX_ID, pattern=_ADDRESS_PATTERN)] = ADDRESS_ALL
+    """The UAVs this state concerns: ``"*"`` (all) or ``"|3|7|"`` (``address``). Encoded first
+    after the schema id, so a content filter can read it without parsing (``Codec.world_filter``)."""
     run: _Str
     seq: Annotated[int, msgspec.Meta(ge=1, le=1 << 53)]
     phase: Literal["discovery", "running", "done"]
@@ -215,9 +238,20 @@ class Codec:
                                                   f"hello only")
         return msg
 
+    @staticmethod
+    def world_filter(uav: int) -> str:
+        """A regular expression (the dialect shared by Python's ``re`` and DDS ``MATCH``) that
+        the whole text of an encoded world state matches exactly when its ``to`` names ``uav``
+        or everyone. Relies on the encoder writing the schema id, then ``to``, first."""
+        return '[{]"schema":"' + WORLD_SCHEMA.replace(".", "[.]") + '","to":"([*]|[^"]*[|]' + str(int(uav)) + '[|]).*'
+
     def decode_world(self, data: bytes | str) -> WorldState:
         msg = self._parse(data, _world_decoder, WORLD_SCHEMA)
         self._check_run(msg.run)
+        if msg.to != ADDRESS_ALL:
+            for u in addressees(msg.to, MAX_ID + 1):
+                if not 0 <= u < self.n:
+                    raise MessageRejected("unknown_uav", f"to: uav = {u}: this mission has UAVs 0..{self.n - 1}")
         _finite_time("t", msg.t)
         _finite("t_hist", msg.t_hist)
         if msg.phase == "discovery":

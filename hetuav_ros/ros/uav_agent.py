@@ -85,7 +85,8 @@ class UavAgent:
         self.last_world_wall = transport.wall_time()
         planner.reset(instance, int(seed))
         transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
-        transport.subscribe(TOPIC_WORLD, self.on_world)
+        # only the world states that concern this UAV (the world addresses them: ``WorldAgent._to``)
+        transport.subscribe(TOPIC_WORLD, self.on_world, match=self.codec.world_filter(uav))
         transport.watch_alive("world", self.on_world_alive)
         transport.declare_alive(f"uav_{uav}")
 

@@ -24,6 +24,13 @@ Protocol (docs/ROS.md has the diagrams):
   ``run_episode`` exactly. Free-running: the clock runs at ``time_scale`` simulation units
   per wall second between instants; at an instant all deciders are listed at once and
   decide concurrently on what they know (a refused answer is retaken with ``sync``).
+- Addressing: a running state names in ``to`` the UAVs it concerns (``_addressees``): the
+  deciders, the UAVs whose rollback it waits for, those whose physical state changed since
+  the last state, and those whose target task started, ended or failed since then; every
+  ``address_all_every`` seconds (and in discovery and at the end) it is for everyone. A UAV
+  subscribes to its own (``Codec.world_filter``), so it is not woken by the states of the
+  other 49: it needs the world's state only when it must decide, commit or roll back, and
+  each state names everyone to whom it says something new.
 - CCT: each UAV times its own countdown (Equation 5 with the core's ``cct_countdown``)
   and sends the deadline with its pre-lock; the world checks it against the simulator's
   and counts agreements (``cct``) — they must all agree.
@@ -41,7 +48,7 @@ import numpy as np
 from ..core.config import Perturbation, SimConfig
 from ..core.instance_io import instance_digest
 from ..core.messages import (Codec, Decider, MessageRejected, MessageStats, Rejection, UavBroadcast, WorldState,
-                             mission_digest)
+                             address, mission_digest)
 from ..core.model import Instance
 from ..core.schedule import Schedule
 from ..core.simulator import Simulator, cct_countdown
@@ -118,7 +125,7 @@ class WorldAgent:
                  mode: str = LOCKSTEP, time_scale: float = 10.0, planner_info: dict[str, Any] | None = None,
                  logger: logging.Logger | None = None, recorder: Any = None,
                  discovery_timeout: float = 120.0, decision_timeout: float = 10.0, repeat_after: float = 1.0,
-                 clock_hz: float = 20.0, death_grace: float = 0.45,
+                 clock_hz: float = 20.0, death_grace: float = 0.45, address_all_every: float = 1.0,
                  on_instant: Callable[[float], None] | None = None):
         if mode not in (LOCKSTEP, FREE):
             raise ValueError(f"mode = {mode!r}: expected {LOCKSTEP!r} or {FREE!r}")
@@ -133,6 +140,7 @@ class WorldAgent:
         self.recorder = recorder
         self.discovery_timeout, self.decision_timeout = discovery_timeout, decision_timeout
         self.repeat_after, self.clock_period = repeat_after, 1.0 / clock_hz
+        self.address_all_every = address_all_every
         self.on_instant = on_instant
         self.death_grace = death_grace
         self.lost_since: dict[int, float] = {}  # liveliness lost, not yet taken as dead (grace)
@@ -171,6 +179,8 @@ class WorldAgent:
         self.last_publish_wall = -math.inf
         self.last_clock_wall = -math.inf
         self.published_instant: tuple | None = None
+        self.last_all_wall = -math.inf                    # last state addressed to everyone
+        self.sent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (uav_state, task_status, runs) last sent
         transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
         transport.declare_alive("world")
         for u in range(n):
@@ -460,19 +470,36 @@ class WorldAgent:
             self.published_instant = key
             self._publish_state(now, deciders)
 
+    def _addressees(self, now: float, deciders, runs: np.ndarray) -> list[int] | None:
+        """The UAVs a running state concerns (module docstring, "Addressing"); None: everyone."""
+        sim = self.sim
+        status = sim.task_status
+        sent, self.sent = self.sent, (sim.state.copy(), status.copy(), runs)
+        if sent is None or self.finished or now - self.last_all_wall >= self.address_all_every:
+            self.last_all_wall = now
+            return None
+        state0, status0, runs0 = sent
+        task_moved = (status != status0) | (runs != runs0)
+        to = set(int(u) for u in deciders) | set(self.open_ticket) | set(self.expect_rollback)
+        to.update(int(u) for u in np.flatnonzero(sim.state != state0))
+        targets = np.asarray(sim.target)
+        aimed = np.flatnonzero(targets >= 0)
+        to.update(int(u) for u in aimed[task_moved[targets[aimed]]])
+        return sorted(to)
+
     def _publish_state(self, now: float, deciders) -> None:
         sim, self.seq = self.sim, self.seq + 1
         if self.phase == "discovery" and not self.finished:
             msg = WorldState(run=self.run, seq=self.seq, phase="discovery", t=0.0, digest=self.digest)
         else:
             v = sim.view(0)
-            runs = [len(sim.runs[j]) + int(sim.task_status[j] == RUNNING) for j in range(self.inst.p)]
+            runs = np.array([len(sim.runs[j]) + int(sim.task_status[j] == RUNNING) for j in range(self.inst.p)])
             msg = WorldState(
-                run=self.run, seq=self.seq, phase="done" if self.finished else "running", t=float(sim.t),
+                to=address(self._addressees(now, deciders, runs)), run=self.run, seq=self.seq, phase="done" if self.finished else "running", t=float(sim.t),
                 digest=self.digest, uav_pos=v.uav_pos.tolist(), uav_state=v.uav_state.tolist(),
                 uav_rem_exec=v.uav_rem_exec.tolist(), uav_rem_flight=v.uav_rem_flight.tolist(),
                 uav_waiting=v.uav_waiting.tolist(), task_status=v.task_status.tolist(),
-                task_rem_exec=v.task_rem_exec.tolist(), task_runs=runs, t_hist=float(v.t_hist),
+                task_rem_exec=v.task_rem_exec.tolist(), task_runs=runs.tolist(), t_hist=float(v.t_hist),
                 deciders=[Decider(uav=u, ticket=self.open_ticket[u][0], sync=self.open_ticket[u][1])
                           for u in deciders if u in self.open_ticket],
                 applied=self.applied.tolist(), rejected=self.rejections[-32:], outcome=self.outcome)

@@ -12,11 +12,16 @@ An agent (a UAV, the world simulator) needs exactly four things from a middlewar
 
 Topic names are logical (``TOPIC_BROADCAST``, ``TOPIC_WORLD``); each transport maps them
 to its own names (ROS 2: ``/hetuav/broadcast``; Zenoh key expressions ``hetuav/broadcast``).
-Payloads are bytes from ``hetuav_ros.core.messages.Codec``; transports never look inside.
+Payloads are bytes from ``hetuav_ros.core.messages.Codec``; transports never interpret them.
+A subscriber may pass ``match``, a regular expression the codec made (``Codec.world_filter``),
+and a transport then need not deliver payloads whose whole text does not match it: ROS 2
+filters in DDS (a content-filtered topic, so the process is not even woken), the others
+with ``matching`` before the callback. It may still deliver more; receivers must cope.
 """
 
 from __future__ import annotations
 
+import re
 import time
 from abc import ABC, abstractmethod
 from collections import defaultdict, deque
@@ -38,7 +43,9 @@ class Transport(ABC):
     def publish(self, topic: str, payload: bytes) -> None: ...
 
     @abstractmethod
-    def subscribe(self, topic: str, on_message: OnMessage) -> None: ...
+    def subscribe(self, topic: str, on_message: OnMessage, match: str | None = None) -> None:
+        """Call ``on_message(payload)`` for what arrives on ``topic``; with ``match``, at least
+        for every payload whose whole text matches that regular expression."""
 
     @abstractmethod
     def declare_alive(self, name: str) -> None:
@@ -72,6 +79,19 @@ class Transport(ABC):
 
     def close(self) -> None:
         """Release the middleware's resources. Idempotent."""
+
+
+def matching(on_message: OnMessage, match: str | None) -> OnMessage:
+    """``on_message`` called only for payloads that fully match ``match`` (None: for all)."""
+    if match is None:
+        return on_message
+    rx = re.compile(match.encode("utf-8"), re.DOTALL)
+
+    def filtered(payload: bytes) -> None:
+        if rx.fullmatch(payload):
+            on_message(payload)
+
+    return filtered
 
 
 class InProcessBus:
@@ -150,8 +170,8 @@ class InProcessTransport(Transport):
         if not self.dead:
             self.bus._publish(topic, payload, self)
 
-    def subscribe(self, topic: str, on_message: OnMessage) -> None:
-        self.bus._subs[topic].append((self, on_message))
+    def subscribe(self, topic: str, on_message: OnMessage, match: str | None = None) -> None:
+        self.bus._subs[topic].append((self, matching(on_message, match)))
 
     def declare_alive(self, name: str) -> None:
         self.bus._declare(name, self)

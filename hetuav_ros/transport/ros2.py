@@ -28,10 +28,11 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.subscription import ContentFilterOptions
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from .base import OnAlive, OnMessage, Transport
+from .base import OnAlive, OnMessage, Transport, matching
 
 TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world"}
 LEASE_S = 0.5
@@ -100,11 +101,31 @@ class RosTransport(Transport):
                 return False
             self.spin_once(0.0)
 
-    def subscribe(self, topic: str, on_message: OnMessage) -> None:
-        def callback(msg: String) -> None:
-            on_message(msg.data.encode("utf-8"))
+    def subscribe(self, topic: str, on_message: OnMessage, match: str | None = None) -> None:
+        deliver = [on_message]  # the Python filter goes in here if DDS cannot filter
 
-        self._keep.append(self.node.create_subscription(String, self._topic(topic), callback, MESSAGE_QOS))
+        def callback(msg: String) -> None:
+            deliver[0](msg.data.encode("utf-8"))
+
+        name = self._topic(topic)
+        if match is not None:
+            # A content-filtered topic (DDS MATCH on std_msgs/String's data): samples that do
+            # not match never reach this process (Fast DDS filters on the writer's side when it can).
+            if "'" in match:
+                raise ValueError(f"match = {match!r}: a DDS filter parameter cannot contain a quote")
+            options = ContentFilterOptions(filter_expression="data MATCH %0", expression_parameters=[f"'{match}'"])
+            try:
+                sub = self.node.create_subscription(String, name, callback, MESSAGE_QOS, content_filter_options=options)
+            except Exception as e:  # an RMW without content filters: filter here instead
+                self.node.get_logger().warning(f"no content filter on {name} ({e}); filtering in Python")
+                sub = None
+            if sub is not None and sub.is_cft_enabled:
+                self._keep.append(sub)
+                return
+            if sub is not None:
+                self.node.destroy_subscription(sub)
+            deliver[0] = matching(on_message, match)
+        self._keep.append(self.node.create_subscription(String, name, callback, MESSAGE_QOS))
 
     def declare_alive(self, name: str) -> None:
         self._keep.append(self.node.create_publisher(String, alive_topic(name), ALIVE_QOS,

@@ -6,7 +6,7 @@ Key expressions mirror the ROS 2 topic names (``ros2.TOPICS``), without the lead
 key expression              payload                              ROS 2 counterpart
 =========================== ==================================== ==============================
 ``hetuav/broadcast``        the codec's JSON ``hetuav.uav_broadcast/1`` ``/hetuav/broadcast``
-``hetuav/world``            the codec's JSON ``hetuav.world_state/1``   ``/hetuav/world``
+``hetuav/world``            the codec's JSON ``hetuav.world_state/2``   ``/hetuav/world``
 ``hetuav/clock``            JSON ``{"sec": s, "nanosec": ns}``   ``/clock`` (rosgraph_msgs/Clock)
 ``hetuav/alive/<name>``     a liveliness token, no payload       ``/hetuav/alive/<name>``
 =========================== ==================================== ==============================
@@ -36,7 +36,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from .base import TOPIC_BROADCAST, TOPIC_WORLD, OnAlive, OnMessage, Transport
+from .base import TOPIC_BROADCAST, TOPIC_WORLD, OnAlive, OnMessage, Transport, matching
 from .zenoh_config import zenoh_config
 
 KEYS = {TOPIC_BROADCAST: "hetuav/broadcast", TOPIC_WORLD: "hetuav/world"}
@@ -124,12 +124,13 @@ class ZenohTransport(Transport):
     def publish(self, topic: str, payload: bytes) -> None:
         self._publisher(self._key(topic)).put(payload)
 
-    def subscribe(self, topic: str, on_message: OnMessage) -> None:
+    def subscribe(self, topic: str, on_message: OnMessage, match: str | None = None) -> None:
         inbox = self._inbox
+        deliver = matching(on_message, match)   # filtered on the loop thread, like every callback
 
         def on_sample(sample: zenoh.Sample) -> None:  # a Zenoh thread
             data = sample.payload.to_bytes()
-            inbox.put(lambda: on_message(data))
+            inbox.put(lambda: deliver(data))
 
         self._subs.append(self.session.declare_subscriber(self._key(topic), on_sample,
                                                           allowed_origin=self._origin))
