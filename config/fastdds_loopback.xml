@@ -11,6 +11,10 @@
     on 127.0.0.1, so up to 120 participants on one host find each other (Fast DDS's
     default range, 4, and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST's 32 are too few for a
     50-UAV swarm; see shared/PLATFORM_NOTES.md).
+  - UDP socket buffers of 4 MiB (this machine's net.core.rmem_max; the kernel caps a larger
+    request): with the default 208 KiB, one 50-UAV mission overflowed receive buffers
+    356 547 times (/proc/net/snmp RcvbufErrors, out of 1.7 M datagrams), and every lost
+    discovery or data packet waits for a heartbeat to be repaired; with 4 MiB, 9 817 times.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -18,6 +22,8 @@
       <transport_descriptor>
         <transport_id>hetuav_udp_lo</transport_id>
         <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <maxInitialPeersRange>120</maxInitialPeersRange>
         <interfaces>
           <allowlist>

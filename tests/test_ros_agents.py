@@ -249,6 +249,50 @@ def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeou
     assert [s.kind for s in sched.uavs[4].segments] == ["failed"] and sched.uavs[4].segments[0].start == 0.0
 
 
+@pytest.mark.parametrize("comes_back", [True, False])
+def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back):
+    """uav_2's liveliness lapses in discovery and it keeps saying hello: the mission starts
+    (it is up by its hellos); if the liveliness comes back the mission is run_episode's,
+    otherwise the UAV gets the death grace from the start and is then failed."""
+    inst = generate_scenario("S1", 0)
+    ref = run_episode(inst, get_planner("greedy"), seed=0)
+    seen = {"lapsed": False, "restored": False}
+    holder = {}
+
+    def on_round():
+        w = holder["world"]
+        if w.phase == "discovery" and w.alive[2] and not seen["lapsed"]:
+            w.on_alive("uav_2", False)
+            seen["lapsed"] = True
+        elif w.phase == "running" and comes_back and not seen["restored"]:
+            w.on_alive("uav_2", True)
+            seen["restored"] = True
+
+    from hetuav_ros.ros import in_process
+    real_build = in_process.build_agents
+
+    def build(*a, **kw):
+        w, u = real_build(*a, **kw)
+        holder["world"] = w
+        return w, u
+
+    in_process.build_agents = build
+    try:
+        res = run_mission(inst, planner="greedy", seed=0, on_round=on_round, discovery_timeout=30.0,
+                          death_grace=0.45 if comes_back else 0.0)
+    finally:
+        in_process.build_agents = real_build
+    assert seen["lapsed"] and res.outcome == "success"
+    assert res.world.stats.not_discovered == [] and res.world.stats.discovery_s < 5.0
+    assert validate_schedule(inst, res.schedule) == []
+    if comes_back:
+        assert without_planner(res.schedule) == without_planner(ref)
+        assert res.world.stats.liveliness_flaps and not res.world.stats.failures_noticed
+    else:
+        assert list(res.world.stats.failures_noticed) == [2]
+        assert res.schedule.uavs[2].segments[-1].kind == "failed"
+
+
 def test_lockstep_with_the_policy_planner_reproduces_the_simulator(tmp_path):
     """Each UAV agent holds its own policy planner (its own LSTM state and observation window)."""
     try:

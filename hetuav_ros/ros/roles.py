@@ -151,6 +151,9 @@ class WorldRole:
         line = {"phase": "done" if a.finished else a.phase, "t": round(float(a.clock_t), 6),
                 "alive": int(a.alive.sum()), "ready": int((a.alive & a.hello_ok).sum()),
                 "decisions": int(a.sim.decisions), "dead": sorted(int(u) for u in a.dead)}
+        if a.phase == "discovery":  # what the start waits for: hellos seen, and the fewest peers a UAV hears
+            line.update(hello=int(a.hello_ok.sum()), hears_min=min(len(h) for h in a.hears),
+                        wall=round(a.tr.wall_time() - a.wall_start, 3))
         if a.finished:
             line.update(outcome=a.outcome, error=a.error)
         sys.stdout.write(STATUS_PREFIX + json.dumps(line) + "\n")

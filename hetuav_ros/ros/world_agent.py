@@ -9,8 +9,12 @@ UAV and never tells one about another's intentions.
 Protocol (docs/ROS.md has the diagrams):
 
 - Discovery: the world publishes ``discovery`` states; every UAV says ``hello`` with the
-  peers it hears and its mission digest. The mission starts when every UAV is alive
-  (liveliness), hears every other UAV and has the same digest. If that has not happened
+  peers it hears and its mission digest. The mission starts when every UAV is up (its
+  liveliness was seen, and it is alive now or said hello within ``HELLO_FRESH_S``: fifty
+  processes starting on two cores miss their 0.5 s liveliness leases again and again, and
+  waiting until all fifty leases hold at one instant cost most of the discovery time),
+  hears every other UAV and has the same digest. A UAV that is up only by its hellos when
+  the mission starts gets the ``death_grace`` of a liveliness loss from that instant. If that has not happened
   after ``discovery_timeout``, it starts with the largest group found that hears itself
   completely, and the others are failed at t = 0 (reported as ``not_discovered``).
 - Whenever the simulator has UAVs that must decide (``pending``, in its seeded order), the
@@ -56,6 +60,9 @@ from ..core.view import FAILED, RUNNING
 from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
 
 LOCKSTEP, FREE = "lockstep", "free"
+HELLO_FRESH_S = 2.5
+"""Discovery: a UAV that said hello this recently counts as up while its liveliness lapses
+(UAVs say hello every second)."""
 
 
 @dataclass
@@ -155,6 +162,7 @@ class WorldAgent:
         self.alive = np.zeros(n, dtype=bool)
         self.hello_ok = np.zeros(n, dtype=bool)
         self.ever_alive = np.zeros(n, dtype=bool)
+        self.last_hello_wall = np.full(n, -math.inf)
         self.hears: list[set[int]] = [set() for _ in range(n)]
         # protocol state
         self.seq = 0
@@ -246,6 +254,7 @@ class WorldAgent:
             return
         self.hello_ok[u] = msg.world_seen
         self.hears[u] = set(msg.peers)
+        self.last_hello_wall[u] = self.tr.wall_time()
 
     def _answer(self, msg: UavBroadcast) -> None:
         u = msg.uav
@@ -325,7 +334,9 @@ class WorldAgent:
 
     def _mesh(self) -> set[int]:
         """The largest group found (greedily) of ready UAVs that all hear one another."""
-        group = {u for u in range(self.inst.n) if self.alive[u] and self.hello_ok[u]}
+        now = self.tr.wall_time()
+        up = self.alive | (self.ever_alive & (now - self.last_hello_wall <= HELLO_FRESH_S))
+        group = {u for u in range(self.inst.n) if up[u] and self.hello_ok[u]}
         while group:
             missing = {u: len(group - {u} - self.hears[u]) for u in group}
             worst = max(missing, key=lambda u: (missing[u], u))
@@ -345,6 +356,9 @@ class WorldAgent:
             self.recorder.log_instance(self.inst)
         for u in missing:
             self._uav_lost(u, "not discovered", progress=False)
+        for u in np.flatnonzero(~self.alive):
+            if int(u) not in self.dead:  # up by its hellos, liveliness lapsed: the usual grace from now
+                self.lost_since.setdefault(int(u), now)
         self._progress()
 
     def _pace(self, now: float) -> None:
