@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from hetuav_ros.core.testsets import load_testset  # noqa: E402
 from hetuav_ros.core.validate import validate_schedule  # noqa: E402
+from hetuav_ros.core.config import SimConfig  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
 
 STRATEGIES = {
@@ -71,7 +72,14 @@ def main(argv=None) -> int:
     ap.add_argument("--instances", type=int, default=5, help="first K instances of each test set")
     ap.add_argument("--seed", type=int, default=0, help="episode seed")
     ap.add_argument("--json", default=None, help="write the results here too")
+    ap.add_argument("--cct", default=None, action=argparse.BooleanOptionalAction,
+                    help="CCT on or off in the simulator (default: as the policy was trained, from its config)")
     args = ap.parse_args(argv)
+    cct = args.cct
+    if cct is None:
+        from hetuav_ros.policy.checkpoint import load_checkpoint
+        from hetuav_ros.planners.policy import DEFAULT_POLICY
+        cct = bool((load_checkpoint(args.policy or DEFAULT_POLICY).train or {}).get("cct", True))
     rows = []
     for sc in args.scenarios.split(","):
         insts = load_testset(sc, args.instances)
@@ -82,7 +90,7 @@ def main(argv=None) -> int:
             planner = Timed(get_planner("policy", **opts))
             ms, succ = [], []
             for inst in insts:
-                sched = run_episode(inst, planner, seed=args.seed)
+                sched = run_episode(inst, planner, seed=args.seed, config=SimConfig(cct=cct))
                 errs = validate_schedule(inst, sched)
                 if errs:
                     raise SystemExit(f"{sc} {name} {inst.name}: invalid schedule: {errs[0]}")

@@ -92,3 +92,25 @@ def test_the_teachers_schedules_validate(spec):
     sched = run_episode(inst, make_teacher(spec), seed=17)
     validate_schedule(inst, sched)
     assert sched.metrics["success_rate"] == 1.0
+
+
+def test_the_plan_cache_plans_each_episode_once(tmp_path):
+    calls = []
+
+    class Counting(Fixed):
+        def plan(self, instance, seed, start=None):
+            calls.append(seed)
+            return super().plan(instance, seed)
+
+    inst = one_uav()
+    for _ in range(3):
+        acts, _ = decisions(inst, PlanTeacher(Counting([[1, 0]]), cache_dir=str(tmp_path)))
+        assert acts == [(0, 2), (0, 1), (0, 0)]
+    assert calls == [0] and len(list(tmp_path.iterdir())) == 1
+    next(tmp_path.iterdir()).write_text("{half a fi")      # a broken cache file is planned again
+    decisions(inst, PlanTeacher(Counting([[1, 0]]), cache_dir=str(tmp_path)))
+    assert calls == [0, 0]
+    t = make_teacher(f"dispatch@{tmp_path}/plans")
+    assert isinstance(t, PlanTeacher) and t.cache_dir == f"{tmp_path}/plans"
+    with pytest.raises(InputError):
+        make_teacher(f"greedy@{tmp_path}")

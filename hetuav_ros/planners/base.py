@@ -105,10 +105,14 @@ class PlanTeacher(OnlinePlanner):
 
     kind = "online"
 
-    def __init__(self, planner: "OfflinePlanner", fallback: OnlinePlanner | None = None):
+    def __init__(self, planner: "OfflinePlanner", fallback: OnlinePlanner | None = None,
+                 cache_dir: str | None = None):
         if planner.kind != "offline":
             raise InputError("teacher", planner.name, "PlanTeacher wraps an offline planner")
         self.planner = planner
+        self.cache_dir = cache_dir
+        """Plans are stored here by (instance, planner settings, seed) and reused: runs that
+        imitate the same teacher on the same episodes (ablations) plan each episode once."""
         self.name = f"plan:{planner.name}"
         if fallback is None:
             from .simple import GreedyPlanner
@@ -120,9 +124,33 @@ class PlanTeacher(OnlinePlanner):
         return {"planner": self.planner.name, **self.planner.settings()}
 
     def reset(self, instance: Instance, seed: int) -> None:
-        self.plan = self.planner.plan(instance, seed)
+        self.plan = self._cached(instance, seed)
         self.plan.check(instance)
         self.fallback.reset(instance, seed)
+
+    def _cached(self, instance: Instance, seed: int) -> Plan:
+        if not self.cache_dir:
+            return self.planner.plan(instance, seed)
+        import hashlib
+        import json
+        from pathlib import Path
+
+        from ..core.atomic import write_text_atomic
+        from ..core.instance_io import instance_digest
+
+        key = json.dumps([instance_digest(instance), self.planner.name, self.planner.settings(), int(seed)],
+                         sort_keys=True, default=str)
+        path = Path(self.cache_dir) / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
+        try:
+            stored = json.loads(path.read_text())
+            if stored.get("key") == key:
+                return Plan([[int(j) for j in seq] for seq in stored["sequences"]])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # absent or unreadable: plan again (and overwrite it whole)
+        plan = self.planner.plan(instance, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
+        return plan
 
     def decide(self, view: UavView) -> int:
         assert self.plan is not None, "reset first"
@@ -221,9 +249,11 @@ def option_value(raw: str) -> Any:
 
 def make_teacher(spec: str) -> OnlinePlanner:
     """The imitation teacher named by ``spec``: ``NAME`` or ``NAME:KEY=VALUE,KEY=VALUE``
-    (planner options, e.g. ``ga:n_gen=10``). An offline planner is wrapped in a
-    ``PlanTeacher`` (its plan followed under the online rules)."""
-    name, _, opts = str(spec).partition(":")
+    (planner options, e.g. ``ga:n_gen=10``), optionally ``@DIR`` at the end (an offline
+    teacher's plan cache, e.g. ``ga:n_gen=10@runs/plans``). An offline planner is wrapped in
+    a ``PlanTeacher`` (its plan followed under the online rules)."""
+    spec, _, cache = str(spec).partition("@")
+    name, _, opts = spec.partition(":")
     options: dict[str, Any] = {}
     for pair in filter(None, opts.split(",")):
         key, eq, raw = pair.partition("=")
@@ -231,7 +261,11 @@ def make_teacher(spec: str) -> OnlinePlanner:
             raise InputError("bc_teacher", spec, "expected NAME or NAME:KEY=VALUE,KEY=VALUE, e.g. ga:n_gen=10")
         options[key] = option_value(raw)
     planner = get_planner(name, **options)
-    return PlanTeacher(planner) if planner.kind == "offline" else planner
+    if planner.kind != "offline":
+        if cache:
+            raise InputError("bc_teacher", spec + "@" + cache, "a plan cache is for offline teachers only")
+        return planner
+    return PlanTeacher(planner, cache_dir=cache or None)
 
 
 def run_episode(instance: Instance, planner: OnlinePlanner | OfflinePlanner, seed: int = 0,

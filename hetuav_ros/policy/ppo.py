@@ -117,7 +117,8 @@ class TrainConfig:
     bc_updates: int = _f(0, "imitation warm start: rounds of teacher data (buffer_size decisions each)")
     bc_epochs: int = _f(4, "passes over each imitation round")
     bc_teacher: str = _f("greedy", "planner imitated in the warm start: NAME or NAME:KEY=VALUE,... (an offline "
-                                   "planner, e.g. ga:n_gen=10, has its plan followed under the online rules)")
+                                   "planner, e.g. ga:n_gen=10, has its plan followed under the online rules), "
+                                   "optionally @DIR: a cache of its plans (ga:n_gen=10@runs/plans)")
     init_from: str = _f("", "start from the weights of this policy file (no optimizer state)")
     resume: str = _f("", "resume this checkpoint (weights, optimizer, progress, config)")
     progress: bool = _f(True, "tqdm progress bar")
