@@ -102,7 +102,7 @@ def main(argv=None) -> int:
                          "latency_ms_median": float(np.median(t)), "latency_ms_p95": float(np.percentile(t, 95)),
                          "latency_ms_mean": float(t.mean()), "cpu_ms_median": float(np.median(cpu)),
                          "cpu_ms_mean": float(cpu.mean()), "makespan": float(np.mean(ms)),
-                         "success": float(np.mean(succ))})
+                         "success": float(np.mean(succ)), "makespans": [float(x) for x in ms]})
             print(f"{sc} {name:10s} median {rows[-1]['latency_ms_median']:.2f} ms  p95 {rows[-1]['latency_ms_p95']:.2f} ms"
                   f"  makespan {rows[-1]['makespan']:.2f}  success {rows[-1]['success']:.3f}", file=sys.stderr, flush=True)
     print(f"\ntorch imported: {'torch' in sys.modules}\n")
