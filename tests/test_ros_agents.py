@@ -293,6 +293,31 @@ def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back)
         assert res.schedule.uavs[2].segments[-1].kind == "failed"
 
 
+def test_a_uav_whose_liveliness_is_never_seen_is_started_by_its_hellos():
+    """Fast DDS now and then never reports one UAV's liveliness to the world (seen at 9 and
+    at 50 UAVs): the mission starts by its hellos, the UAV flies, and it is listed."""
+    inst = generate_scenario("S1", 0)
+    ref = run_episode(inst, get_planner("greedy"), seed=0)
+    bus = InProcessBus()
+    from hetuav_ros.ros import in_process
+    real_build = in_process.build_agents
+
+    def build(*a, **kw):
+        w, u = real_build(*a, **kw)
+        bus._watchers["uav_3"].clear()  # the world is never told about uav_3's liveliness
+        return w, u
+
+    in_process.build_agents = build
+    try:
+        res = run_mission(inst, bus=bus, planner="greedy", seed=0, discovery_timeout=30.0)
+    finally:
+        in_process.build_agents = real_build
+    st = res.world.stats
+    assert res.outcome == "success" and st.not_discovered == [] and st.discovery_s < 5.0
+    assert st.liveliness_unseen == [3] and not st.failures_noticed
+    assert without_planner(res.schedule) == without_planner(ref)
+
+
 def test_lockstep_with_the_policy_planner_reproduces_the_simulator(tmp_path):
     """Each UAV agent holds its own policy planner (its own LSTM state and observation window)."""
     try:

@@ -9,12 +9,14 @@ UAV and never tells one about another's intentions.
 Protocol (docs/ROS.md has the diagrams):
 
 - Discovery: the world publishes ``discovery`` states; every UAV says ``hello`` with the
-  peers it hears and its mission digest. The mission starts when every UAV is up (its
-  liveliness was seen, and it is alive now or said hello within ``HELLO_FRESH_S``: fifty
-  processes starting on two cores miss their 0.5 s liveliness leases again and again, and
-  waiting until all fifty leases hold at one instant cost most of the discovery time),
-  hears every other UAV and has the same digest. A UAV that is up only by its hellos when
-  the mission starts gets the ``death_grace`` of a liveliness loss from that instant. If that has not happened
+  peers it hears and its mission digest. The mission starts when every UAV is up (alive by
+  liveliness, or said hello within ``HELLO_FRESH_S``: fifty processes starting on two cores
+  miss their 0.5 s liveliness leases again and again, and waiting until all fifty leases
+  hold at one instant cost most of the discovery time; and Fast DDS now and then never
+  reports one UAV's liveliness at all), hears every other UAV and has the same digest. A
+  UAV up only by its hellos when the mission starts gets the ``death_grace`` of a
+  liveliness loss from that instant if its liveliness was ever seen; if never, its death
+  shows as silence (``decision_timeout``), and it is listed in ``liveliness_unseen``. If that has not happened
   after ``discovery_timeout``, it starts with the largest group found that hears itself
   completely, and the others are failed at t = 0 (reported as ``not_discovered``).
 - Whenever the simulator has UAVs that must decide (``pending``, in its seeded order), the
@@ -93,6 +95,9 @@ class DeploymentStats:
     not_discovered: list[int] = field(default_factory=list)
     liveliness_flaps: list[float] = field(default_factory=list)
     """Seconds a UAV's liveliness was lost before it came back (a starved, not a dead, process)."""
+    liveliness_unseen: list[int] = field(default_factory=list)
+    """UAVs up by their hellos whose liveliness the world had never seen when the mission
+    started (Fast DDS sometimes never reports one); their death shows as silence instead."""
 
     def to_dict(self) -> dict[str, Any]:
         def pct(xs: list[float], q: float) -> float | None:
@@ -116,6 +121,7 @@ class DeploymentStats:
             "not_discovered": [f"uav_{u}" for u in self.not_discovered],
             "liveliness_flaps": {"n": len(self.liveliness_flaps),
                                  "max_s": max(self.liveliness_flaps) if self.liveliness_flaps else None},
+            "liveliness_unseen_at_start": [f"uav_{u}" for u in self.liveliness_unseen],
         }
 
 
@@ -335,7 +341,7 @@ class WorldAgent:
     def _mesh(self) -> set[int]:
         """The largest group found (greedily) of ready UAVs that all hear one another."""
         now = self.tr.wall_time()
-        up = self.alive | (self.ever_alive & (now - self.last_hello_wall <= HELLO_FRESH_S))
+        up = self.alive | (now - self.last_hello_wall <= HELLO_FRESH_S)
         group = {u for u in range(self.inst.n) if up[u] and self.hello_ok[u]}
         while group:
             missing = {u: len(group - {u} - self.hears[u]) for u in group}
@@ -356,9 +362,15 @@ class WorldAgent:
             self.recorder.log_instance(self.inst)
         for u in missing:
             self._uav_lost(u, "not discovered", progress=False)
-        for u in np.flatnonzero(~self.alive):
-            if int(u) not in self.dead:  # up by its hellos, liveliness lapsed: the usual grace from now
-                self.lost_since.setdefault(int(u), now)
+        for u in (int(u) for u in np.flatnonzero(~self.alive)):
+            if u in self.dead:
+                continue
+            if self.ever_alive[u]:  # up by its hellos, liveliness lapsed: the usual grace from now
+                self.lost_since.setdefault(u, now)
+            else:
+                self.stats.liveliness_unseen.append(u)
+                self.log.warning("uav_%d's liveliness was never seen (its hellos were): a death of it will show "
+                                 "only as silence (%.0f s decision timeout)", u, self.decision_timeout)
         self._progress()
 
     def _pace(self, now: float) -> None:
