@@ -28,6 +28,26 @@ from hetuav_ros.transport.base import TOPIC_BROADCAST, TOPIC_WORLD, InProcessBus
 PERTURBED = Perturbation(failure_prob=0.3, param_variation=0.2, dynamic_rate=0.3)
 
 
+def run_mission_hooked(inst, after_build, **options):
+    """``run_mission`` with ``after_build(world, uavs, bus)`` called once the agents exist
+    (before any message moves): to reach into the world or the bus from a test."""
+    from hetuav_ros.ros import in_process
+
+    bus = options.pop("bus", None) or InProcessBus()
+    real_build = in_process.build_agents
+
+    def build(*a, **kw):
+        world, uavs = real_build(*a, **kw)
+        after_build(world, uavs, bus)
+        return world, uavs
+
+    in_process.build_agents = build
+    try:
+        return run_mission(inst, bus=bus, **options)
+    finally:
+        in_process.build_agents = real_build
+
+
 def without_planner(schedule) -> dict:
     d = schedule.to_dict()
     d.pop("planner")
@@ -133,19 +153,8 @@ def test_a_dead_uav_is_failed_and_the_survivors_complete_the_mission():
             state["killed"] = True
 
     res_world = []
-    from hetuav_ros.ros import in_process
-    real_build = in_process.build_agents
-
-    def build(*a, **kw):
-        w, u = real_build(*a, **kw)
-        res_world.append(w)
-        return w, u
-
-    in_process.build_agents = build
-    try:
-        res = run_mission(inst, bus=bus, planner="greedy", seed=0, on_round=kill_when_due)
-    finally:
-        in_process.build_agents = real_build
+    res = run_mission_hooked(inst, lambda w, u, b: res_world.append(w), bus=bus, planner="greedy", seed=0,
+                             on_round=kill_when_due)
     assert state["killed"]
     sched = res.schedule
     assert res.outcome == "success"
@@ -229,19 +238,8 @@ def test_world_state_names_no_intentions():
 def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeout():
     inst = generate_scenario("S1", 0)
     bus = InProcessBus()
-    from hetuav_ros.ros import in_process
-    real_build = in_process.build_agents
-
-    def build(*a, **kw):
-        w, u = real_build(*a, **kw)
-        bus.kill("uav_4")  # dead before it said hello
-        return w, u
-
-    in_process.build_agents = build
-    try:
-        res = run_mission(inst, bus=bus, planner="greedy", seed=0, discovery_timeout=1.5)
-    finally:
-        in_process.build_agents = real_build
+    res = run_mission_hooked(inst, lambda w, u, b: b.kill("uav_4"),  # dead before it said hello
+                             bus=bus, planner="greedy", seed=0, discovery_timeout=1.5)
     assert res.outcome == "success"
     assert res.world.stats.not_discovered == [4]
     sched = res.schedule
@@ -268,20 +266,8 @@ def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back)
             w.on_alive("uav_2", True)
             seen["restored"] = True
 
-    from hetuav_ros.ros import in_process
-    real_build = in_process.build_agents
-
-    def build(*a, **kw):
-        w, u = real_build(*a, **kw)
-        holder["world"] = w
-        return w, u
-
-    in_process.build_agents = build
-    try:
-        res = run_mission(inst, planner="greedy", seed=0, on_round=on_round, discovery_timeout=30.0,
-                          death_grace=0.45 if comes_back else 0.0)
-    finally:
-        in_process.build_agents = real_build
+    res = run_mission_hooked(inst, lambda w, u, b: holder.update(world=w), planner="greedy", seed=0,
+                             on_round=on_round, discovery_timeout=30.0, death_grace=0.45 if comes_back else 0.0)
     assert seen["lapsed"] and res.outcome == "success"
     assert res.world.stats.not_discovered == [] and res.world.stats.discovery_s < 5.0
     assert validate_schedule(inst, res.schedule) == []
@@ -298,20 +284,8 @@ def test_a_uav_whose_liveliness_is_never_seen_is_started_by_its_hellos():
     at 50 UAVs): the mission starts by its hellos, the UAV flies, and it is listed."""
     inst = generate_scenario("S1", 0)
     ref = run_episode(inst, get_planner("greedy"), seed=0)
-    bus = InProcessBus()
-    from hetuav_ros.ros import in_process
-    real_build = in_process.build_agents
-
-    def build(*a, **kw):
-        w, u = real_build(*a, **kw)
-        bus._watchers["uav_3"].clear()  # the world is never told about uav_3's liveliness
-        return w, u
-
-    in_process.build_agents = build
-    try:
-        res = run_mission(inst, bus=bus, planner="greedy", seed=0, discovery_timeout=30.0)
-    finally:
-        in_process.build_agents = real_build
+    res = run_mission_hooked(inst, lambda w, u, b: b._watchers["uav_3"].clear(),  # never told of uav_3's liveliness
+                             planner="greedy", seed=0, discovery_timeout=30.0)
     st = res.world.stats
     assert res.outcome == "success" and st.not_discovered == [] and st.discovery_s < 5.0
     assert st.liveliness_unseen == [3] and not st.failures_noticed
