@@ -110,7 +110,7 @@ class RosTransport(Transport):
         name = self._topic(topic)
         if match is not None:
             # A content-filtered topic (DDS MATCH on std_msgs/String's data): samples that do
-            # not match never reach this process (Fast DDS filters on the writer's side when it can).
+            # not match never reach this process (DDS drops them before any callback).
             if "'" in match:
                 raise ValueError(f"match = {match!r}: a DDS filter parameter cannot contain a quote")
             options = ContentFilterOptions(filter_expression="data MATCH %0", expression_parameters=[f"'{match}'"])
