@@ -15,8 +15,9 @@ JSON Schema in ``msg_schemas/`` (``tests/test_messages.py`` checks they agree):
     ``to`` names the UAVs a state concerns (``address``), or ``"*"`` for all; a transport
     may deliver only those (``Codec.world_filter``: ROS 2 content-filtered topics), so
     fifty UAV processes are not all woken by every state. What sensors see at simulation
-    time ``t``: UAV positions and physical states, task states and start counts, the mean gathering time; which UAVs are free to decide
-    (``deciders``, each with a ticket); decisions it refused (``rejected``); and, per
+    time ``t``: UAV positions and physical states, task states and start counts, the mean
+    gathering time; which UAVs are free to decide (``deciders``, each with a ticket);
+    decisions it refused (``rejected``); and, per
     UAV, the last broadcast it has applied (``applied``), so a decider can wait until it
     has heard everything the world has acted on. It never carries pre-locks, targets or
     remaining requirements: those a UAV learns only from the other UAVs' broadcasts.
