@@ -115,6 +115,43 @@ def test_a_plan_teacher_per_episode_slot():
         assert e.decisions == ref.metrics["decisions"]
 
 
+def test_dagger_executes_the_policy_and_records_the_teacher(monkeypatch):
+    """--bc-beta 0: every executed action is the policy's own (the episodes are exactly the
+    policy's greedy run), and every recorded action is the teacher's label at that state."""
+    from hetuav_ros.planners import base
+    from hetuav_ros.planners.simple import GreedyPlanner
+
+    labels: list[int] = []
+
+    class Recording(GreedyPlanner):
+        def decide(self, view):
+            a = super().decide(view)
+            labels.append(a)
+            return a
+
+    monkeypatch.setattr(base, "make_teacher", lambda spec: Recording())
+    cfg = small_cfg("--scenarios", "S1")
+    torch.manual_seed(3)
+    m = ActorCritic(cfg.model_config())
+    episodes = [("S1", 11), ("S1", 12)]
+    own = RolloutWorker(m.cfg, ["S1"], [1.0], 0, envs=2)
+    own.set_weights(model_weights(m))
+    ref = own.collect(0, -0.5, greedy=True, episodes=episodes)
+    dag = RolloutWorker(m.cfg, ["S1"], [1.0], 0, envs=2, teacher="greedy")
+    dag.set_weights(model_weights(m))
+    got = dag.collect(0, -0.5, greedy=True, episodes=episodes, teacher_p=0.0)
+    by_seed = {e.seed: e for e in ref}
+    recorded = []
+    for e in got:
+        r = by_seed[e.seed]
+        assert e.metrics["makespan"] == pytest.approx(r.metrics["makespan"])
+        assert [len(s) for s in e.sequences] == [len(s) for s in r.sequences]
+        recorded += [d.action for s in e.sequences for d in s]
+    assert sorted(recorded) == sorted(labels) and len(labels) == sum(e.decisions for e in got)
+    own_actions = [d.action for e in ref for s in e.sequences for d in s]
+    assert sorted(recorded) != sorted(own_actions), "an untrained policy and greedy should disagree somewhere"
+
+
 def test_minibatches_are_whole_chunks_of_one_scenario():
     cfg = small_cfg("--scenarios", "S1,S2", "--seq-len", "2")
     _, eps = collect(cfg, 200)
@@ -145,6 +182,8 @@ def test_config_parsing():
         ppo.parse_args(["--scenarios", "S9"])
     with pytest.raises(InputError, match="--bc-teacher"):
         ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "ga:n_gen=0"])
+    with pytest.raises(InputError, match="--bc-beta"):
+        ppo.parse_args(["--bc-beta", "1.5"])
     assert ppo.main(["--scenarios", "S9"]) == 2
     for f in ppo.fields(ppo.TrainConfig):
         assert f.metadata.get("help"), f.name

@@ -119,6 +119,9 @@ class TrainConfig:
     bc_teacher: str = _f("greedy", "planner imitated in the warm start: NAME or NAME:KEY=VALUE,... (an offline "
                                    "planner, e.g. ga:n_gen=10, has its plan followed under the online rules), "
                                    "optionally @DIR: a cache of its plans (ga:n_gen=10@runs/plans)")
+    bc_beta: float = _f(1.0, "imitation rounds: probability that a decision executes the teacher's action; "
+                             "otherwise the policy's own sampled action is executed and the teacher's is still "
+                             "the label (DAgger); 1 = plain behaviour cloning")
     init_from: str = _f("", "start from the weights of this policy file (no optimizer state)")
     resume: str = _f("", "resume this checkpoint (weights, optimizer, progress, config)")
     progress: bool = _f(True, "tqdm progress bar")
@@ -145,6 +148,8 @@ class TrainConfig:
         for name in ("buffer_size", "update_epochs", "minibatch_size", "seq_len", "envs_per_worker", "save_every"):
             if getattr(self, name) < 1:
                 raise InputError(f"--{name.replace('_', '-')}", getattr(self, name), "must be >= 1")
+        if not 0.0 <= self.bc_beta <= 1.0:
+            raise InputError("--bc-beta", self.bc_beta, "a probability: must be in [0, 1]")
         if self.bc_updates > 0:
             from ..planners.base import make_teacher
             try:  # a bad teacher fails here, not after the first rollout
@@ -213,7 +218,7 @@ class WorkerPool:
                 self.conns.append(parent)
 
     def collect(self, weights: dict[str, np.ndarray], min_decisions: int, penalty: float,
-                teacher: str | None = None) -> list[Episode]:
+                teacher: str | None = None, teacher_p: float = 1.0) -> list[Episode]:
         if not self.procs:
             if teacher not in self.local:
                 self.local[teacher] = RolloutWorker(self.model, self.cfg.scenario_list, self.cfg.weight_list,
@@ -221,10 +226,10 @@ class WorkerPool:
                                                     self.cfg.cct, teacher)
             w = self.local[teacher]
             w.set_weights(weights)
-            return w.collect(min_decisions, penalty)
+            return w.collect(min_decisions, penalty, teacher_p=teacher_p)
         share = -(-min_decisions // len(self.conns))
         for c in self.conns:
-            c.send(("collect", (weights, share, penalty, teacher)))
+            c.send(("collect", (weights, share, penalty, teacher, teacher_p)))
         out: list[Episode] = []
         for c in self.conns:
             got = c.recv()
@@ -637,7 +642,8 @@ def train(cfg: TrainConfig) -> Path:
         if bc_done < cfg.bc_updates:
             for r in range(bc_done, cfg.bc_updates):
                 t0 = time.time()
-                eps = pool.collect(model_weights(model), cfg.buffer_size, rollback_penalty(cfg, 0), cfg.bc_teacher)
+                eps = pool.collect(model_weights(model), cfg.buffer_size, rollback_penalty(cfg, 0), cfg.bc_teacher,
+                                   cfg.bc_beta)
                 t1 = time.time()
                 seqs = compute_gae(eps, cfg.gamma, 1.0, cfg.reward_scale, use_values=False)
                 st = optimise(model, optimizer, make_chunks(seqs, cfg.seq_len), cfg, rng, bc_loss, cfg.bc_epochs)

@@ -16,7 +16,10 @@ agent earned since its previous action).
 ``teacher="greedy"`` takes the greedy planner's actions instead (imitation warm start);
 an offline planner (``teacher="ga:n_gen=10"``) has its plan followed under the online rules
 (``planners.base.PlanTeacher``). The policy still runs, so values and states are recorded
-the same way.
+the same way. With ``teacher_p`` < 1 (DAgger, Ross et al. 2011) each decision executes the
+teacher's action only with that probability and the policy's own sampled action otherwise;
+the teacher's action is recorded as the label either way, so the policy learns what the
+teacher would do in the states the policy itself reaches.
 """
 
 from __future__ import annotations
@@ -122,11 +125,13 @@ class RolloutWorker:
             slot.teacher.reset(env.instance, seed)
 
     def collect(self, min_decisions: int, penalty: float, greedy: bool = False,
-                episodes: list[tuple[str, int]] | None = None) -> list[Episode]:
+                episodes: list[tuple[str, int]] | None = None, teacher_p: float = 1.0) -> list[Episode]:
         """Run episodes until at least ``min_decisions`` decisions are recorded; whole episodes only.
 
         ``greedy``: take the most probable action (evaluation) instead of sampling.
         ``episodes``: run exactly these (scenario, seed) episodes instead (evaluation).
+        ``teacher_p``: with a teacher, the probability that a decision executes the teacher's
+        action (the recorded action is the teacher's in any case); 1 = behaviour cloning.
         """
         assert self.policy is not None, "set_weights first"
         pol, cfg = self.policy, self.model
@@ -185,13 +190,15 @@ class RolloutWorker:
             lse = _logsumexp(logits)
             for k, (i, u) in enumerate(pending):
                 slot = self._slots[i]
-                a = int(actions[k])
+                a = executed = int(actions[k])
                 if self.teacher is not None:
                     a = int(slot.teacher.decide(slot.env.unwrapped.sim.view(u)))
+                    if teacher_p >= 1.0 or self.rng.random() < teacher_p:
+                        executed = a
                 slot.episode.sequences[u].append(Decision(frames[k], h0[k], c0[k], a,
                                                           float(logits[k, a] - lse[k]), float(values[k])))
                 slot.h[u], slot.c[u] = h1[k], c1[k]
-                slot.env.step(a)
+                slot.env.step(executed)
         return done
 
     def _in_flight(self, skip: int) -> int:
@@ -208,7 +215,7 @@ def _logsumexp(x: np.ndarray) -> np.ndarray:
 def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct: bool) -> None:
     """Body of a rollout worker process: receive (command, payload), answer over ``conn``.
 
-    Commands: ("collect", (weights, min_decisions, penalty, teacher)) -> list[Episode];
+    Commands: ("collect", (weights, min_decisions, penalty, teacher, teacher_p)) -> list[Episode];
     ("close", None) -> exit.
     """
     try:
@@ -223,12 +230,12 @@ def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct
         if cmd == "close":
             conn.close()
             return
-        w, min_decisions, penalty, teacher = payload
+        w, min_decisions, penalty, teacher, teacher_p = payload
         if teacher not in workers:
             workers[teacher] = RolloutWorker(cfg, scenarios, weights, seed + 7 * len(workers), envs, cct, teacher)
         wk = workers[teacher]
         wk.set_weights(w)
         try:
-            conn.send(wk.collect(min_decisions, penalty))
+            conn.send(wk.collect(min_decisions, penalty, teacher_p=teacher_p))
         except Exception as e:  # report, don't hang the learner
             conn.send(RuntimeError(f"rollout worker failed: {e.__class__.__name__}: {e}"))
