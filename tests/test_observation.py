@@ -64,8 +64,8 @@ def test_shapes_random_sizes(dim, seed):
     window = int(rng.integers(1, 8))
     inst = generate(n, m, p, d, seed, dim=dim)
     spec = feature_spec(inst)
-    assert spec.task_width == 2 * d + dim + 3 == len(spec.task_columns)
-    assert spec.uav_width == d + 4 + dim == len(spec.uav_columns)
+    assert spec.task_width == 2 * d + dim + 4 == len(spec.task_columns)
+    assert spec.uav_width == d + 4 + 2 * dim == len(spec.uav_columns)
     assert (spec.task_rows, spec.uav_rows) == (p + 1, n)
     sim = Simulator(inst, seed=seed)
     b = ObservationBuilder(inst, window=window)
@@ -84,10 +84,13 @@ def test_shapes_random_sizes(dim, seed):
 
 def test_feature_spec_columns():
     spec = feature_spec(two_type_instance())
-    assert spec.task_columns == ("req_0", "req_1", "rem_0", "rem_1", "dx", "dy", "t_exec", "t_flight", "done")
-    assert spec.uav_columns == ("skill_0", "skill_1", "rem_exec", "rem_flight", "waiting", "dx", "dy", "executing")
+    assert spec.task_columns == ("req_0", "req_1", "rem_0", "rem_1", "dx", "dy", "t_exec", "t_flight", "done",
+                                 "t_gather")
+    assert spec.uav_columns == ("skill_0", "skill_1", "rem_exec", "rem_flight", "waiting", "dx", "dy", "executing",
+                                "tdx", "tdy")
     spec3 = feature_spec(generate(2, 1, 3, 2, 0, dim=3))
-    assert spec3.task_columns[4:7] == ("dx", "dy", "dz") and spec3.task_width == 10
+    assert spec3.task_columns[4:7] == ("dx", "dy", "dz") and spec3.task_width == 11
+    assert spec3.uav_columns[-3:] == ("tdx", "tdy", "tdz") and spec3.uav_width == 12
 
 
 # ---------------------------------------------------------------- row contents
@@ -186,6 +189,37 @@ def test_running_done_and_uav_state_columns():
     assert g2[0, spec.uav_col("executing")] == 0.0 and g2[1, spec.uav_col("executing")] == 1.0
 
 
+def test_targets_and_gathering_time_by_hand():
+    """Three UAVs of a 2-task instance seen by UAV 0 at (0.5, 0.5): UAV 1 flies to task 0 with
+    1.5 left, UAV 2 waits at task 0, so task 0 gathers in 1.5 (0.15 at time scale 10); nobody
+    targets task 1 (0). Targets: UAVs 1 and 2 -> task 0; UAV 0 (no target) -> its base."""
+    inst = generate(3, 1, 2, 2, seed=0)
+    spec = feature_spec(inst)
+    pos = np.array([[0.5, 0.5], [0.3, 0.2], [0.5, 0.2]])
+    view = hand_view(inst, 0, pos, uav_state=np.array([FLYING, FLYING, WAITING]),
+                     uav_target=np.array([NO_TARGET, 0, 0]), uav_rem_flight=np.array([0.0, 1.5, 0.0]),
+                     uav_waiting=np.array([0.0, 0.0, 0.7]))
+    obs = ObservationBuilder(inst, time_scale=10.0).build(view)
+    f, g = obs.tasks[-1], obs.uavs[-1]
+    tg, tdx = spec.task_col("t_gather"), spec.uav_col("tdx")
+    tp, base = np.asarray(inst.task_pos), np.asarray(inst.uav_base)
+    assert f[1, tg] == pytest.approx(0.15) and f[2, tg] == 0.0 and f[0, tg] == 0.0
+    np.testing.assert_allclose(g[1, tdx:tdx + 2], tp[0] - pos[0], atol=1e-6)
+    np.testing.assert_allclose(g[2, tdx:tdx + 2], tp[0] - pos[0], atol=1e-6)
+    np.testing.assert_allclose(g[0, tdx:tdx + 2], base[0] - pos[0], atol=1e-6)
+    # a failed UAV targeting task 1 counts for nothing, and its row stays all zero
+    view2 = hand_view(inst, 0, pos, uav_state=np.array([FLYING, FAILED, FLYING]),
+                      uav_target=np.array([NO_TARGET, 1, 1]), uav_rem_flight=np.array([0.0, 9.0, 0.4]))
+    obs2 = ObservationBuilder(inst).build(view2)
+    assert obs2.tasks[-1, 2, tg] == pytest.approx(0.4)
+    np.testing.assert_array_equal(obs2.uavs[-1, 1], 0.0)
+    # a task no longer open has no gathering time
+    view3 = hand_view(inst, 0, pos, uav_state=np.array([FLYING, EXECUTING, EXECUTING]),
+                      uav_target=np.array([NO_TARGET, 0, 0]), uav_rem_exec=np.array([0.0, 1.0, 1.0]),
+                      task_status=np.array([RUNNING, OPEN]), task_rem_exec=np.array([1.0, 0.0]))
+    assert ObservationBuilder(inst).build(view3).tasks[-1, 1, tg] == 0.0
+
+
 def test_failed_uav_and_hidden_task_rows_are_zero_and_invisible():
     inst = two_type_instance()
     view = hand_view(inst, 0, np.array([[0.3, 0.3], [0.7, 0.7]]),
@@ -204,7 +238,7 @@ def test_time_scale_divides_time_columns_only():
     a = ObservationBuilder(inst).build(view)
     b = ObservationBuilder(inst, time_scale=10.0).build(view)
     spec = feature_spec(inst)
-    tcols = [spec.task_col("t_exec"), spec.task_col("t_flight")]
+    tcols = [spec.task_col(c) for c in ("t_exec", "t_flight", "t_gather")]
     ucols = [spec.uav_col(c) for c in ("rem_exec", "rem_flight", "waiting")]
     np.testing.assert_allclose(b.tasks[..., tcols], a.tasks[..., tcols] / 10, rtol=1e-6)
     np.testing.assert_allclose(b.uavs[..., ucols], a.uavs[..., ucols] / 10, rtol=1e-6)

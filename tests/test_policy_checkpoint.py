@@ -137,3 +137,52 @@ def test_save_refuses_mismatched_weights(tmp_path):
     with pytest.raises(InputError):
         save_checkpoint(tmp_path / "x.npz", Checkpoint(CFG, w))
     assert not (tmp_path / "x.npz").exists() and not list(tmp_path.iterdir())
+
+
+def test_input_layouts_and_widening_keep_the_outputs():
+    """A version-1 policy (files from before the targets were observed) reads version-1
+    frames; widened to version 2 with zero weights on the added inputs it gives the same
+    logits, values and states on version-2 frames of the same observation."""
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.core.observation import ObservationBuilder
+    from hetuav_ros.core.simulator import Simulator
+    from hetuav_ros.policy.features import collate, frame_from_observation, widen_input_weights
+    from hetuav_ros.policy.numpy_policy import NumpyPolicy
+
+    inst = generate_scenario("S2", 3)
+    sim = Simulator(inst, seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(25):  # into the mission: UAVs flying to, waiting at and executing tasks
+        v = sim.view()
+        sim.act(int(rng.choice(np.flatnonzero(v.mask))))
+    view = sim.view()
+    obs = ObservationBuilder(inst, time_scale=10.0).build(view)
+    v1, v2 = (ModelConfig(d_model=32, n_heads=4, ff_hidden=48, obs_version=k) for k in (1, 2))
+    f1 = frame_from_observation(obs, view.uav, inst.d, inst.dim, version=1)
+    f2 = frame_from_observation(obs, view.uav, inst.d, inst.dim, version=2)
+    assert (f1.tasks.shape[1], f1.uavs.shape[1]) == (v1.task_in, v1.uav_in)
+    assert (f2.tasks.shape[1], f2.uavs.shape[1]) == (v2.task_in, v2.uav_in) == (v1.task_in + 1, v1.uav_in + 3)
+    np.testing.assert_array_equal(f2.tasks[:, :v1.task_in], f1.tasks)
+    np.testing.assert_array_equal(f2.uavs[:, :v1.uav_in], f1.uavs)
+    assert f2.tasks[:, -1].any() and f2.uavs[:, -3:].any(), "the added columns carry information"
+    w1 = random_weights(v1, seed=4)
+    w2 = widen_input_weights(w1, v1.d_max, v1.dim_max, 1, 2)
+    assert {k: v.shape for k, v in w2.items()} == param_shapes(v2)
+    h = np.zeros((1, 32), np.float32)
+    out1 = NumpyPolicy(v1, w1).forward(collate([f1]), (h, h))
+    out2 = NumpyPolicy(v2, w2).forward(collate([f2]), (h, h))
+    np.testing.assert_allclose(out1[0], out2[0], atol=1e-6)
+    np.testing.assert_allclose(out1[1], out2[1], atol=1e-6)
+    with pytest.raises(InputError, match="obs_version"):
+        widen_input_weights(w2, v1.d_max, v1.dim_max, 2, 1)
+    with pytest.raises(InputError, match="obs_version"):
+        ModelConfig(obs_version=3)
+
+
+def test_files_without_an_input_layout_are_version_1():
+    """Policy files written before ``obs_version`` existed (the session-3 policy among them)
+    store model dimensions without it: they load as layout 1, new configs are layout 2."""
+    d = ModelConfig().to_dict()
+    assert d.pop("obs_version") == 2
+    assert ModelConfig.from_dict(d).obs_version == 1
+    assert ModelConfig.from_dict({**d, "obs_version": 2}).obs_version == 2

@@ -25,8 +25,8 @@ agents may not act for a long while.
 
 Observations (``hetuav_ros.core.observation``, section 4.1.1; L = ``window``)::
 
-    tasks         Box(L, p+1, 2d+dim+3) float32   task rows (row 0 = own base)
-    uavs          Box(L, n, d+4+dim)    float32   UAV rows
+    tasks         Box(L, p+1, 2d+dim+4) float32   task rows (row 0 = own base)
+    uavs          Box(L, n, d+4+2dim)   float32   UAV rows
     mask          Box(L, p+1)           bool      decision mask of each stacked frame
     task_visible  Box(L, p+1)           bool
     uav_visible   Box(L, n)             bool
@@ -172,8 +172,9 @@ class HetuavEnv(AECEnv):
         u_high = np.full_like(u_low, inf)
         u_high[..., :s.d] = 1.0
         for c in range(s.dim):
-            col = s.uav_col(f"d{'xyz'[c]}")
-            u_low[..., col], u_high[..., col] = -1.0, 1.0
+            for name in (f"d{'xyz'[c]}", f"td{'xyz'[c]}"):
+                col = s.uav_col(name)
+                u_low[..., col], u_high[..., col] = -1.0, 1.0
         u_high[..., s.uav_col("executing")] = 1.0
         flag = lambda *shape: Box(0, 1, shape, dtype=np.bool_)  # noqa: E731
         return gymnasium.spaces.Dict({

@@ -12,8 +12,8 @@ the missing older frames are all zero and ``frame_valid`` False.
 
 Observation (``Observation``, numpy arrays, float32 features and bool flags)::
 
-    tasks        (L, p+1, 2d+dim+3) float32   row 0 = own base, row k = task k-1
-    uavs         (L, n,   d+4+dim)  float32   row j = UAV j (the observer included)
+    tasks        (L, p+1, 2d+dim+4) float32   row 0 = own base, row k = task k-1
+    uavs         (L, n,   d+4+2dim) float32   row j = UAV j (the observer included)
     mask         (L, p+1) bool                decision mask of each frame (newest = view.mask)
     task_visible (L, p+1) bool                row 0 always; tasks open, running or done
     uav_visible  (L, n)   bool                UAV not failed
@@ -35,6 +35,10 @@ Task row columns (``TASK_COLUMNS``; p rows, one per task, after the base row 0):
     2d+dim+1           ``t_flight``: estimated flight time from the observer to the task at
                        the observer's nominal speed (distance / nominal speed)
     2d+dim+2           ``done``: 1 if the task is done
+    2d+dim+3           ``t_gather``: an OPEN task's time until the UAVs pre-locked on it are
+                       all there: the longest remaining flight time (nominal) of the alive
+                       UAVs targeting it (0 for those already waiting there; 0 when none
+                       is pre-locked, and for a task not open)
     =================  ====================================================================
 
     Row 0 (the observer's own base, the target of action 0): req, rem, t_exec, done = 0;
@@ -54,6 +58,11 @@ UAV row columns (``UAV_COLUMNS``; n rows, UAV j in row j):
     d+3 .. d+3+dim-1   ``dx, dy[, dz]``: UAV j's position minus the observer's position
     d+3+dim            ``executing``: 1 if UAV j is executing a task (state EXECUTING with a
                        task target; a UAV just freed at a finished task is 0)
+    d+4+dim .. +dim-1  ``tdx, tdy[, tdz]``: UAV j's target minus the observer's position: the
+                       task it heads to, waits at or executes, or its own base (heading
+                       home, at base, no target). This is the "target coordinates" every UAV
+                       broadcasts (paper section 3); with ``t_gather`` it tells which UAVs a
+                       task's coalition is waiting for and when they arrive.
     =================  ====================================================================
 
     Failed UAVs are all-zero rows with ``uav_visible`` False. The observer's own row is
@@ -61,7 +70,7 @@ UAV row columns (``UAV_COLUMNS``; n rows, UAV j in row j):
 
 Units: raw instance units by default (positions in area units of [0, 1]^dim, times in the
 instance's time unit). ``time_scale`` (default 1.0) divides every time column (``t_exec``,
-``t_flight``, ``rem_exec``, ``rem_flight``, ``waiting``), e.g. ``time_scale=10`` to bring
+``t_flight``, ``t_gather``, ``rem_exec``, ``rem_flight``, ``waiting``), e.g. ``time_scale=10`` to bring
 typical values near 1; coordinates and requirements are never scaled.
 
 Frames hold no NaN or infinity as long as the view's numbers are finite (the simulator's
@@ -99,11 +108,11 @@ class FeatureSpec:
     task_rows: int
     """p + 1 (row 0 = own base)."""
     task_width: int
-    """2d + dim + 3."""
+    """2d + dim + 4."""
     uav_rows: int
     """n."""
     uav_width: int
-    """d + 4 + dim."""
+    """d + 4 + 2 dim."""
     task_columns: tuple[str, ...]
     uav_columns: tuple[str, ...]
 
@@ -131,15 +140,17 @@ _AXES = ("x", "y", "z")
 def feature_spec(instance: Instance) -> FeatureSpec:
     """The observation layout of ``instance``: per-row widths and column names.
 
-    Task row (width 2d + dim + 3): ``req_0..req_{d-1}, rem_0..rem_{d-1}, dx, dy[, dz],
-    t_exec, t_flight, done``. UAV row (width d + 4 + dim): ``skill_0..skill_{d-1},
-    rem_exec, rem_flight, waiting, dx, dy[, dz], executing``. Meanings: module docstring.
+    Task row (width 2d + dim + 4): ``req_0..req_{d-1}, rem_0..rem_{d-1}, dx, dy[, dz],
+    t_exec, t_flight, done, t_gather``. UAV row (width d + 4 + 2 dim): ``skill_0..skill_{d-1},
+    rem_exec, rem_flight, waiting, dx, dy[, dz], executing, tdx, tdy[, tdz]``. Meanings:
+    module docstring.
     """
     d, dim = instance.d, instance.dim
     axes = tuple(f"d{a}" for a in _AXES[:dim])
     task_cols = (tuple(f"req_{k}" for k in range(d)) + tuple(f"rem_{k}" for k in range(d)) + axes
-                 + ("t_exec", "t_flight", "done"))
-    uav_cols = tuple(f"skill_{k}" for k in range(d)) + ("rem_exec", "rem_flight", "waiting") + axes + ("executing",)
+                 + ("t_exec", "t_flight", "done", "t_gather"))
+    uav_cols = (tuple(f"skill_{k}" for k in range(d)) + ("rem_exec", "rem_flight", "waiting") + axes + ("executing",)
+                + tuple(f"t{a}" for a in axes))
     return FeatureSpec(n=instance.n, p=instance.p, d=d, dim=dim, task_rows=instance.p + 1,
                        task_width=len(task_cols), uav_rows=instance.n, uav_width=len(uav_cols),
                        task_columns=task_cols, uav_columns=uav_cols)
@@ -194,9 +205,11 @@ class ObservationBuilder:
         self._c_texec = 2 * d + dim
         self._c_tflight = 2 * d + dim + 1
         self._c_done = 2 * d + dim + 2
+        self._c_tgather = 2 * d + dim + 3
         self._c_utime = slice(d, d + 3)
         self._c_upos = slice(d + 3, d + 3 + dim)
         self._c_uexec = d + 3 + dim
+        self._c_utgt = slice(d + 4 + dim, d + 4 + 2 * dim)
         # Static, per instance (float64 for the arithmetic; frames are float32).
         self._task_pos = np.asarray(instance.task_pos, dtype=np.float64)
         self._task_dur_s = np.asarray(instance.task_dur, dtype=np.float64) * inv
@@ -281,6 +294,15 @@ class ObservationBuilder:
             ft[:, self._c_texec] = self._task_dur_s * open_
         ft[:, self._c_tflight] = np.sqrt(np.einsum("ij,ij->i", delta, delta)) * inv_speed
         ft[:, self._c_done] = st == DONE
+        tgt = view.uav_target
+        alive = view.uav_state != FAILED
+        on_task = alive & (tgt >= 0)
+        on_open = np.zeros_like(on_task)
+        on_open[on_task] = open_[tgt[on_task]]
+        if on_open.any():
+            gather = np.zeros(s.p, dtype=np.float64)
+            np.maximum.at(gather, tgt[on_open], np.asarray(view.uav_rem_flight, dtype=np.float64)[on_open])
+            ft[:, self._c_tgather] = gather * self._inv
         all_vis = vis.all()
         if not all_vis:
             ft[~vis] = 0.0
@@ -293,7 +315,6 @@ class ObservationBuilder:
         uavs[:-1] = prev.uavs[1:]
         g = uavs[-1]
         us = view.uav_state
-        alive = us != FAILED
         g[:, :s.d] = self._skills
         times = g[:, self._c_utime]
         times[:, 0] = view.uav_rem_exec
@@ -302,7 +323,8 @@ class ObservationBuilder:
         if self._inv != 1.0:
             times *= self._inv
         g[:, self._c_upos] = view.uav_pos - pos
-        g[:, self._c_uexec] = (us == EXECUTING) & (view.uav_target >= 0)
+        g[:, self._c_uexec] = (us == EXECUTING) & (tgt >= 0)
+        g[:, self._c_utgt] = np.where(on_task[:, None], self._task_pos[np.maximum(tgt, 0)], self._base) - pos
         all_alive = alive.all()
         if not all_alive:
             g[~alive] = 0.0

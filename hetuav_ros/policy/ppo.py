@@ -50,7 +50,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,7 @@ from ..core.errors import InputError
 from ..core.generator import SCENARIOS
 from ..core.testsets import TRAINING_SEED_LIMIT
 from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from .features import widen_input_weights
 from .network import ActorCritic, model_weights
 from .rollout import Episode, RolloutWorker, worker_main
 from .spec import ModelConfig
@@ -108,6 +109,8 @@ class TrainConfig:
     ff_hidden: int = _f(256, "gated feed-forward width")
     n_layers: int = _f(1, "self-attention blocks per encoder")
     d_max: int = _f(8, "most skills the policy handles (padding)")
+    obs_version: int = _f(2, "network input layout (policy/features.py): 2 = with the UAVs' targets and the "
+                             "tasks' gathering times, 1 = the layout of the policies trained before them")
     num_workers: int = _f(0, "rollout worker processes (0 = collect in the learner process)")
     envs_per_worker: int = _f(8, "episodes each collector runs in lockstep (batched forward)")
     torch_threads: int = _f(1, "torch intra-op threads of the learner")
@@ -163,7 +166,7 @@ class TrainConfig:
     def model_config(self) -> ModelConfig:
         return ModelConfig(d_model=self.d_model, n_heads=self.n_heads, ff_hidden=self.ff_hidden,
                            n_layers=self.n_layers, d_max=self.d_max, use_lstm=self.use_lstm,
-                           use_attention=self.use_attention)
+                           use_attention=self.use_attention, obs_version=self.obs_version)
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self) if not f.metadata.get("derived")}
@@ -560,6 +563,7 @@ def train(cfg: TrainConfig) -> Path:
         keep = {k: getattr(cfg, k) for k in set(cfg.given) | {"resume", "progress"}}
         stored = {k: v for k, v in ckpt.train.items() if k in {f.name for f in fields(TrainConfig)}
                   and not next(f for f in fields(TrainConfig) if f.name == k).metadata.get("derived")}
+        stored.setdefault("obs_version", ckpt.model.obs_version)  # runs from before the field
         cfg = TrainConfig(**{**stored, **keep}).finish()
         start_update = int(ckpt.state.get("update", 0))
         global_step = int(ckpt.state.get("global_step", 0))
@@ -584,9 +588,13 @@ def train(cfg: TrainConfig) -> Path:
     model = ActorCritic(mcfg)
     if ckpt is None and cfg.init_from:
         init = load_checkpoint(cfg.init_from)
-        if init.model != mcfg:
+        weights = init.weights
+        if init.model.obs_version < mcfg.obs_version and replace(init.model, obs_version=mcfg.obs_version) == mcfg:
+            # an older input layout: the added inputs start with zero weights (same outputs)
+            weights = widen_input_weights(weights, mcfg.d_max, mcfg.dim_max, init.model.obs_version, mcfg.obs_version)
+        elif init.model != mcfg:
             raise InputError("--init-from", cfg.init_from, f"model {init.model} differs from this run's {mcfg}")
-        model.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in init.weights.items()})
+        model.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in weights.items()})
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5, foreach=True)
     if ckpt is not None:
         if ckpt.model != mcfg:

@@ -173,7 +173,7 @@ class RolloutWorker:
                         continue
                     obs = env.builders[u].last
                     inst = env.instance
-                    frames.append(frame_from_observation(obs, u, inst.d, inst.dim, cfg.d_max, cfg.dim_max))
+                    frames.append(frame_from_observation(obs, u, inst.d, inst.dim, cfg.d_max, cfg.dim_max, cfg.obs_version))
                     pending.append((i, u))
                     break
             if not pending:

@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from ..core.errors import InputError
-from .features import D_MAX, DIM_MAX, task_width, uav_width
+from .features import D_MAX, DIM_MAX, OBS_VERSIONS, task_width, uav_width
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,9 @@ class ModelConfig:
     """L of the observation builder the policy is fed with (section 4.1.1)."""
     time_scale: float = 10.0
     """The observation builder's time_scale: time columns are divided by it."""
+    obs_version: int = OBS_VERSIONS[-1]
+    """Input layout (``features``): 2 has the UAVs' targets and the tasks' gathering times;
+    1 is the layout of the policies trained before them (a file without this field is 1)."""
 
     def __post_init__(self) -> None:
         for name in ("d_model", "n_heads", "ff_hidden", "n_layers", "d_max", "dim_max", "window"):
@@ -47,16 +50,18 @@ class ModelConfig:
                 raise InputError(f"model.{name}", v, "must be an integer >= 1")
         if self.d_model % self.n_heads:
             raise InputError("model.n_heads", self.n_heads, f"must divide d_model = {self.d_model}")
+        if self.obs_version not in OBS_VERSIONS:
+            raise InputError("model.obs_version", self.obs_version, f"known input layouts: {OBS_VERSIONS}")
         if not (self.tanh_clip > 0 and self.time_scale > 0):
             raise InputError("model.tanh_clip/time_scale", (self.tanh_clip, self.time_scale), "must be > 0")
 
     @property
     def task_in(self) -> int:
-        return task_width(self.d_max, self.dim_max)
+        return task_width(self.d_max, self.dim_max, self.obs_version)
 
     @property
     def uav_in(self) -> int:
-        return uav_width(self.d_max, self.dim_max)
+        return uav_width(self.d_max, self.dim_max, self.obs_version)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -67,7 +72,7 @@ class ModelConfig:
         unknown = sorted(set(d) - known)
         if unknown:
             raise InputError("model", unknown, f"unknown model fields; known: {', '.join(sorted(known))}")
-        return cls(**d)
+        return cls(**{"obs_version": 1, **d})  # files from before the field have layout 1
 
 
 def _linear(name: str, i: int, o: int, bias: bool = True) -> dict[str, tuple[int, ...]]:
