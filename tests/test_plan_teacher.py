@@ -114,3 +114,20 @@ def test_the_plan_cache_plans_each_episode_once(tmp_path):
     assert isinstance(t, PlanTeacher) and t.cache_dir == f"{tmp_path}/plans"
     with pytest.raises(InputError):
         make_teacher(f"greedy@{tmp_path}")
+
+
+def test_online_prefix_scores_an_offline_planner_under_the_online_rules():
+    """``online:NAME`` is NAME's plan followed by a PlanTeacher (the policy's rules), not plan
+    mode: its episode is exactly the teacher's, and the schedule is valid."""
+    inst = generate_scenario("S1", 5005)
+    p = get_planner("online:dispatch")
+    assert p.kind == "online" and p.name == "online:dispatch"
+    online = run_episode(inst, p, seed=0)
+    ref = run_episode(inst, make_teacher("dispatch"), seed=0)
+    assert online.metrics["makespan"] == pytest.approx(ref.metrics["makespan"])
+    assert online.metrics["decisions"] == ref.metrics["decisions"]
+    validate_schedule(inst, online)
+    with pytest.raises(InputError, match="online:greedy"):
+        get_planner("online:greedy")
+    with pytest.raises(InputError, match="n_gen"):
+        get_planner("online:ga", n_gen=0)

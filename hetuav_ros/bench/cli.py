@@ -353,7 +353,7 @@ def _plots(plan: dict[str, Any], rows: list[dict[str, str]]) -> list[Path]:
                 print(f"bench: no schedule of {scen}/{spec.instance} {name} seed 0 (the run failed?): no Gantt chart",
                       file=sys.stderr)
                 continue
-            png = plot_gantt(instance, load_schedule(path), out / f"gantt_{scen}_{name}.png")
+            png = plot_gantt(instance, load_schedule(path), out / f"gantt_{scen}_{name.replace(':', '-')}.png")
             written.append(png)
     return written
 

@@ -219,8 +219,23 @@ def planner_names() -> list[str]:
                   if n in _REGISTRY or importlib.util.find_spec(f"{__package__}.{mod}") is not None)
 
 
+ONLINE_PREFIX = "online:"
+"""``online:NAME`` = offline planner NAME's plan followed under the online rules (``PlanTeacher``)."""
+
+
 def get_planner(name: str, **options) -> OnlinePlanner | OfflinePlanner:
-    """Build planner ``name`` with ``options`` (its constructor's keyword arguments)."""
+    """Build planner ``name`` with ``options`` (its constructor's keyword arguments).
+
+    ``online:NAME`` wraps offline planner NAME in a ``PlanTeacher``: its plan is followed
+    under the online rules (CCT, online legality) that the policy and the greedy planner
+    obey, instead of in plan mode; so every planner can be compared under one set of rules."""
+    if name.startswith(ONLINE_PREFIX):
+        inner = get_planner(name[len(ONLINE_PREFIX):], **options)
+        if inner.kind != "offline":
+            raise InputError("planner", name, f"{ONLINE_PREFIX} wraps an offline planner; {inner.name} is online")
+        follower = PlanTeacher(inner)
+        follower.name = name
+        return follower
     if name not in _REGISTRY and name in _BUILTIN:
         import importlib
         try:
