@@ -184,6 +184,10 @@ def test_config_parsing():
         ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "ga:n_gen=0"])
     with pytest.raises(InputError, match="--bc-beta"):
         ppo.parse_args(["--bc-beta", "1.5"])
+    with pytest.raises(InputError, match="--obs-version"):
+        ppo.parse_args(["--obs-version", "3"])
+    with pytest.raises(InputError, match="--n-heads"):
+        ppo.parse_args(["--d-model", "30", "--n-heads", "8"])
     assert ppo.main(["--scenarios", "S9"]) == 2
     for f in ppo.fields(ppo.TrainConfig):
         assert f.metadata.get("help"), f.name

@@ -159,6 +159,11 @@ class TrainConfig:
                 make_teacher(self.bc_teacher)
             except InputError as e:
                 raise InputError("--bc-teacher", self.bc_teacher, str(e)) from None
+        try:  # bad model dimensions fail here, before the run folder is made
+            self.model_config()
+        except InputError as e:
+            flag = "--" + e.field.removeprefix("model.").replace("_", "-")
+            raise InputError(flag, e.value, e.reason) from None
         self.scenario_list, self.weight_list = sc, w
         self.num_updates = max(1, self.total_steps // self.buffer_size)
         return self
