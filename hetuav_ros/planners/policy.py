@@ -47,7 +47,7 @@ from ..core.model import Instance
 from ..core.observation import ObservationBuilder
 from ..core.view import FLYING, NO_TARGET, WAITING, UavView, legal_actions
 from ..policy.checkpoint import load_checkpoint
-from ..policy.features import collate, frame_from_observation
+from ..policy.features import collate
 from ..policy.numpy_policy import NumpyPolicy, softmax
 from .base import OnlinePlanner, register
 
@@ -125,7 +125,7 @@ class PolicyPlanner(OnlinePlanner):
         u = int(view.uav)
         inst = self.instance
         obs = self.builders[u].build(view)
-        frame = frame_from_observation(obs, u, inst.d, inst.dim, self.cfg.d_max, self.cfg.dim_max, self.cfg.obs_version)
+        frame = self.cfg.frame(obs, u, inst)
         logits, _, (h1, c1) = self._forward(collate([frame]), self.h[u:u + 1], self.c[u:u + 1])
         self.h[u], self.c[u] = h1[0], c1[0]
         logits = logits[0]
@@ -152,7 +152,7 @@ class PolicyPlanner(OnlinePlanner):
         for a in cands:
             nxt = post_decision_view(view, int(a))
             b = copy.copy(self.builders[u])  # build() replaces, never mutates, the builder's arrays
-            frames.append(frame_from_observation(b.build(nxt), u, inst.d, inst.dim, self.cfg.d_max, self.cfg.dim_max, self.cfg.obs_version))
+            frames.append(self.cfg.frame(b.build(nxt), u, inst))
         k = len(frames)
         _, values, _ = self._forward(collate(frames), np.repeat(h1, k, 0), np.repeat(c1, k, 0))
         order = np.lexsort((-probs[cands], -values))  # highest value first, then most probable

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import math
 import multiprocessing as mp

@@ -33,7 +33,7 @@ from ..core.env import HetuavEnv
 from ..core.config import SimConfig
 from ..core.generator import generate_scenario
 from ..core.testsets import TRAINING_SEED_LIMIT
-from .features import Frame, collate, frame_from_observation
+from .features import Frame, collate
 from .numpy_policy import NumpyPolicy
 from .spec import ModelConfig
 
@@ -171,9 +171,7 @@ class RolloutWorker:
                             running.discard(i)
                             break
                         continue
-                    obs = env.builders[u].last
-                    inst = env.instance
-                    frames.append(frame_from_observation(obs, u, inst.d, inst.dim, cfg.d_max, cfg.dim_max, cfg.obs_version))
+                    frames.append(cfg.frame(env.builders[u].last, u, env.instance))
                     pending.append((i, u))
                     break
             if not pending:

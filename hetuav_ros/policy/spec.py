@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from ..core.errors import InputError
-from .features import D_MAX, DIM_MAX, OBS_VERSIONS, task_width, uav_width
+from .features import D_MAX, DIM_MAX, OBS_VERSIONS, Frame, frame_from_observation, task_width, uav_width
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,11 @@ class ModelConfig:
     @property
     def uav_in(self) -> int:
         return uav_width(self.d_max, self.dim_max, self.obs_version)
+
+    def frame(self, obs, me: int, instance) -> Frame:
+        """The network input of UAV ``me``'s observation ``obs`` of ``instance``, in this
+        policy's padding and input layout."""
+        return frame_from_observation(obs, me, instance.d, instance.dim, self.d_max, self.dim_max, self.obs_version)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
