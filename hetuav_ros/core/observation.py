@@ -295,10 +295,10 @@ class ObservationBuilder:
         ft[:, self._c_tflight] = np.sqrt(np.einsum("ij,ij->i", delta, delta)) * inv_speed
         ft[:, self._c_done] = st == DONE
         tgt = view.uav_target
+        tgt0 = np.maximum(tgt, 0)  # NO_TARGET (-1) indexes task 0; masked out by on_task
         alive = view.uav_state != FAILED
         on_task = alive & (tgt >= 0)
-        on_open = np.zeros_like(on_task)
-        on_open[on_task] = open_[tgt[on_task]]
+        on_open = on_task & open_[tgt0]
         if on_open.any():
             gather = np.zeros(s.p, dtype=np.float64)
             np.maximum.at(gather, tgt[on_open], np.asarray(view.uav_rem_flight, dtype=np.float64)[on_open])
@@ -324,7 +324,7 @@ class ObservationBuilder:
             times *= self._inv
         g[:, self._c_upos] = view.uav_pos - pos
         g[:, self._c_uexec] = (us == EXECUTING) & (tgt >= 0)
-        g[:, self._c_utgt] = np.where(on_task[:, None], self._task_pos[np.maximum(tgt, 0)], self._base) - pos
+        g[:, self._c_utgt] = np.where(on_task[:, None], self._task_pos[tgt0], self._base) - pos
         all_alive = alive.all()
         if not all_alive:
             g[~alive] = 0.0
