@@ -152,6 +152,27 @@ def test_dagger_executes_the_policy_and_records_the_teacher(monkeypatch):
     assert sorted(recorded) != sorted(own_actions), "an untrained policy and greedy should disagree somewhere"
 
 
+def test_rollout_teacher_labels_and_executes_the_improved_policy():
+    """--bc-teacher rollout: with k=1 the teacher is greedy inference (same episode, same labels);
+    with k=2 the executed episode is never worse than greedy (cost improvement), and every
+    label is legal at its state."""
+    cfg = small_cfg("--scenarios", "S1")
+    torch.manual_seed(5)
+    m = ActorCritic(cfg.model_config())
+    episodes = [("S1", 21)]
+
+    def run(teacher):
+        w = RolloutWorker(m.cfg, ["S1"], [1.0], 0, envs=1, teacher=teacher)
+        w.set_weights(model_weights(m))
+        return w.collect(0, -0.5, greedy=True, episodes=episodes)[0]
+
+    ref, k1, k2 = run(None), run("rollout:k=1"), run("rollout:k=2")
+    acts = lambda e: [d.action for s in e.sequences for d in s]  # noqa: E731
+    assert k1.metrics["makespan"] == ref.metrics["makespan"] and acts(k1) == acts(ref)
+    assert k2.metrics["reward"] >= ref.metrics["reward"] - 1e-9
+    assert all(d.frame.legal[d.action] for s in k2.sequences for d in s)
+
+
 def test_minibatches_are_whole_chunks_of_one_scenario():
     cfg = small_cfg("--scenarios", "S1,S2", "--seq-len", "2")
     _, eps = collect(cfg, 200)
@@ -182,6 +203,9 @@ def test_config_parsing():
         ppo.parse_args(["--scenarios", "S9"])
     with pytest.raises(InputError, match="--bc-teacher"):
         ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "ga:n_gen=0"])
+    with pytest.raises(InputError, match="--bc-teacher.*k must be"):
+        ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "rollout:k=0"])
+    assert ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "rollout:k=3,min_prob=0.02"]).bc_teacher.startswith("rollout")
     with pytest.raises(InputError, match="--bc-beta"):
         ppo.parse_args(["--bc-beta", "1.5"])
     with pytest.raises(InputError, match="--obs-version"):

@@ -36,6 +36,7 @@ Rules (the rules of the world, in one place):
 
 from __future__ import annotations
 
+import copy
 import heapq
 import math
 from dataclasses import dataclass
@@ -212,6 +213,12 @@ class Simulator:
     def pending(self) -> tuple[int, ...]:
         """Every UAV that must decide now, in the seeded order (``deciding`` first)."""
         return tuple(self._pending)
+
+    def fork(self) -> "Simulator":
+        """An independent copy of the whole state (events, random streams, records): what-if
+        simulation. The instance, config and perturbation, never changed, are shared."""
+        memo = {id(self.inst): self.inst, id(self.cfg): self.cfg, id(self.pert): self.pert}
+        return copy.deepcopy(self, memo)
 
     @property
     def t_hist(self) -> float:

@@ -120,7 +120,9 @@ class TrainConfig:
     bc_epochs: int = _f(4, "passes over each imitation round")
     bc_teacher: str = _f("greedy", "planner imitated in the warm start: NAME or NAME:KEY=VALUE,... (an offline "
                                    "planner, e.g. ga:n_gen=10, has its plan followed under the online rules), "
-                                   "optionally @DIR: a cache of its plans (ga:n_gen=10@runs/plans)")
+                                   "optionally @DIR: a cache of its plans (ga:n_gen=10@runs/plans); or "
+                                   "rollout:k=K,min_prob=P: the current policy improved by playing out its top-k "
+                                   "actions greedily (policy.improve)")
     bc_beta: float = _f(1.0, "imitation rounds: probability that a decision executes the teacher's action; "
                              "otherwise the policy's own sampled action is executed and the teacher's is still "
                              "the label (DAgger); 1 = plain behaviour cloning")
@@ -154,8 +156,10 @@ class TrainConfig:
             raise InputError("--bc-beta", self.bc_beta, "a probability: must be in [0, 1]")
         if self.bc_updates > 0:
             from ..planners.base import make_teacher
+            from .improve import parse_teacher
             try:  # a bad teacher fails here, not after the first rollout
-                make_teacher(self.bc_teacher)
+                if parse_teacher(self.bc_teacher) is None:
+                    make_teacher(self.bc_teacher)
             except InputError as e:
                 raise InputError("--bc-teacher", self.bc_teacher, str(e)) from None
         try:  # bad model dimensions fail here, before the run folder is made

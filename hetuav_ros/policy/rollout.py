@@ -13,6 +13,10 @@ rollback penalties that followed it (CCT) and, on the UAV's last decision, the e
 reward R = -T - W (Equation 2). Rewards are exactly the env's (``last()`` gives what an
 agent earned since its previous action).
 
+``teacher="rollout:k=3"`` labels each decision with the current policy improved by
+look-ahead (``improve.RolloutTeacher``: its top-k actions each played out greedily to the
+end, the best kept), for approximate policy iteration.
+
 ``teacher="greedy"`` takes the greedy planner's actions instead (imitation warm start);
 an offline planner (``teacher="ga:n_gen=10"``) has its plan followed under the online rules
 (``planners.base.PlanTeacher``). The policy still runs, so values and states are recorded
@@ -87,8 +91,12 @@ class RolloutWorker:
         self.policy: NumpyPolicy | None = None
         self._fixed: list[tuple[str, int]] | None = None
         self.teacher = teacher
-        """Teacher spec (``planners.base.make_teacher``); each slot has its own teacher (a plan
-        teacher holds the plan of its slot's episode)."""
+        """Teacher spec (``planners.base.make_teacher``, or ``improve.parse_teacher``'s
+        ``rollout:...``); each slot has its own planner teacher (a plan teacher holds the plan
+        of its slot's episode)."""
+        from .improve import parse_teacher
+        self.improver = parse_teacher(teacher) if teacher is not None else None
+        """The rollout teacher (the current policy improved by look-ahead), if that is the spec."""
 
     def set_weights(self, weights: dict[str, np.ndarray]) -> None:
         self.policy = NumpyPolicy(self.model, weights)
@@ -118,7 +126,7 @@ class RolloutWorker:
         slot.env = env
         slot.episode = Episode(sc, seed, [[] for _ in range(n)])
         slot.h, slot.c = self.policy.initial_state(n)
-        if self.teacher is not None:
+        if self.teacher is not None and self.improver is None:
             if slot.teacher is None:
                 from ..planners.base import make_teacher
                 slot.teacher = make_teacher(self.teacher)
@@ -189,7 +197,13 @@ class RolloutWorker:
             for k, (i, u) in enumerate(pending):
                 slot = self._slots[i]
                 a = executed = int(actions[k])
-                if self.teacher is not None:
+                if self.improver is not None:
+                    h, c = slot.h.copy(), slot.c.copy()
+                    h[u], c[u] = h1[k], c1[k]
+                    a, _ = self.improver.choose(slot.env.unwrapped.sim, slot.env.builders, h, c, pol, logits[k])
+                    if teacher_p >= 1.0 or self.rng.random() < teacher_p:
+                        executed = a
+                elif self.teacher is not None:
                     a = int(slot.teacher.decide(slot.env.unwrapped.sim.view(u)))
                     if teacher_p >= 1.0 or self.rng.random() < teacher_p:
                         executed = a
