@@ -131,6 +131,7 @@ def test_greedy_step_leaves_the_simulator_alone(net_file):
 
 @pytest.mark.parametrize("spec,msg", [("rollout:k=0", "k must be"), ("rollout:min_prob=1.5", "min_prob"),
                                       ("rollout:depth=3", "expected rollout"), ("rollout:k=x", "not a number"),
+                                      ("rollout:boost=0.5", "boost must"),
                                       ("rollout@runs/plans", "plan cache")])
 def test_bad_rollout_teacher_specs_name_the_flag(spec, msg):
     with pytest.raises(InputError, match=msg) as e:
@@ -141,4 +142,5 @@ def test_bad_rollout_teacher_specs_name_the_flag(spec, msg):
 def test_parse_teacher():
     assert parse_teacher("rollout") == RolloutTeacher()
     assert parse_teacher("rollout:k=5,min_prob=0.02") == RolloutTeacher(5, 0.02)
+    assert parse_teacher("rollout:boost=5").boost == 5.0
     assert parse_teacher("greedy") is None and parse_teacher("ga:n_gen=10") is None

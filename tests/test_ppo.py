@@ -166,11 +166,30 @@ def test_rollout_teacher_labels_and_executes_the_improved_policy():
         w.set_weights(model_weights(m))
         return w.collect(0, -0.5, greedy=True, episodes=episodes)[0]
 
-    ref, k1, k2 = run(None), run("rollout:k=1"), run("rollout:k=2")
+    ref, k1, k2 = run(None), run("rollout:k=1"), run("rollout:k=2,boost=4")
     acts = lambda e: [d.action for s in e.sequences for d in s]  # noqa: E731
     assert k1.metrics["makespan"] == ref.metrics["makespan"] and acts(k1) == acts(ref)
     assert k2.metrics["reward"] >= ref.metrics["reward"] - 1e-9
     assert all(d.frame.legal[d.action] for s in k2.sequences for d in s)
+    # a changed label (and only one) carries the boost; with a better mission some label changed
+    weights = [d.weight for s in k2.sequences for d in s]
+    assert set(weights) <= {1.0, 4.0} and all(d.weight == 1.0 for s in k1.sequences for d in s)
+    if k2.metrics["reward"] > ref.metrics["reward"] + 1e-9:
+        assert 4.0 in weights
+
+
+def test_imitation_loss_weights_each_label():
+    cfg = small_cfg("--scenarios", "S1")
+    m, eps = collect(cfg, 60)
+    chunks = ppo.make_chunks(ppo.compute_gae(eps, 0.99, 1.0, 0.1, use_values=False), 32)
+    mb = ppo.collate_chunks([c for c in chunks if c[0] == "S1"][:4])
+    logp, _, _ = ppo.policy_terms(m, mb)
+    w = torch.ones_like(logp)
+    w[0] = 5.0
+    mb["weight"] = w
+    _, st = ppo.bc_loss(m, mb, cfg)
+    want = float(-(w * logp).sum() / w.sum())
+    assert st["losses/bc_ce"] == pytest.approx(want, rel=1e-5) and want != pytest.approx(float(-logp.mean()))
 
 
 def test_minibatches_are_whole_chunks_of_one_scenario():

@@ -46,11 +46,15 @@ TEACHER_NAME = "rollout"
 
 @dataclass(frozen=True)
 class RolloutTeacher:
-    """``rollout:k=K,min_prob=P``: the policy's top ``k`` legal actions (those with probability
-    >= ``min_prob``; the most probable one always) are each played out greedily to the end."""
+    """``rollout:k=K,min_prob=P,boost=B``: the policy's top ``k`` legal actions (those with
+    probability >= ``min_prob``; the most probable one always) are each played out greedily
+    to the end."""
 
     k: int = 3
     min_prob: float = 0.0
+    boost: float = 1.0
+    """Imitation weight of a label that differs from the policy's greedy choice (the few
+    decisions where looking ahead helps; the others only repeat what the policy does)."""
 
     def __post_init__(self):
         if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
@@ -58,6 +62,9 @@ class RolloutTeacher:
         if isinstance(self.min_prob, bool) or not isinstance(self.min_prob, (int, float)) \
                 or not 0.0 <= float(self.min_prob) < 1.0:
             raise InputError("bc_teacher", f"{TEACHER_NAME}:min_prob={self.min_prob}", "min_prob must be in [0, 1)")
+        if isinstance(self.boost, bool) or not isinstance(self.boost, (int, float)) \
+                or not 1.0 <= float(self.boost) < 1e6:
+            raise InputError("bc_teacher", f"{TEACHER_NAME}:boost={self.boost}", "boost must be a number >= 1")
 
     def candidates(self, logits: np.ndarray, mask: np.ndarray) -> list[int]:
         """Legal actions, most probable first (ties: lower index, as ``argmax``), at most k."""
@@ -95,7 +102,7 @@ class RolloutTeacher:
 
 
 def parse_teacher(spec: str) -> RolloutTeacher | None:
-    """``rollout`` or ``rollout:k=3,min_prob=0.02`` -> RolloutTeacher; any other spec -> None."""
+    """``rollout`` or ``rollout:k=3,min_prob=0.02,boost=5`` -> RolloutTeacher; any other spec -> None."""
     spec = str(spec)
     name, _, opts = spec.partition(":")
     if name.partition("@")[0] != TEACHER_NAME:
@@ -105,8 +112,8 @@ def parse_teacher(spec: str) -> RolloutTeacher | None:
     kw: dict[str, Any] = {}
     for pair in filter(None, opts.split(",")):
         key, eq, raw = pair.partition("=")
-        if not eq or key not in ("k", "min_prob"):
-            raise InputError("bc_teacher", spec, "expected rollout or rollout:k=K,min_prob=P")
+        if not eq or key not in ("k", "min_prob", "boost"):
+            raise InputError("bc_teacher", spec, "expected rollout or rollout:k=K,min_prob=P,boost=B")
         try:
             kw[key] = int(raw) if key == "k" else float(raw)
         except ValueError:

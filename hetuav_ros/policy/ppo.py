@@ -121,7 +121,7 @@ class TrainConfig:
     bc_teacher: str = _f("greedy", "planner imitated in the warm start: NAME or NAME:KEY=VALUE,... (an offline "
                                    "planner, e.g. ga:n_gen=10, has its plan followed under the online rules), "
                                    "optionally @DIR: a cache of its plans (ga:n_gen=10@runs/plans); or "
-                                   "rollout:k=K,min_prob=P: the current policy improved by playing out its top-k "
+                                   "rollout:k=K,min_prob=P,boost=B: the current policy improved by playing out its top-k "
                                    "actions greedily (policy.improve)")
     bc_beta: float = _f(1.0, "imitation rounds: probability that a decision executes the teacher's action; "
                              "otherwise the policy's own sampled action is executed and the teacher's is still "
@@ -353,6 +353,7 @@ def collate_chunks(chunks) -> dict[str, torch.Tensor]:
         "values": torch.tensor([d.value for d in decs], dtype=torch.float32),
         "adv": t(np.concatenate([c[2] for c in chunks]).astype(np.float32)),
         "ret": t(np.concatenate([c[3] for c in chunks]).astype(np.float32)),
+        "weight": torch.tensor([d.weight for d in decs], dtype=torch.float32),
     }
 
 
@@ -391,9 +392,11 @@ def ppo_loss(model: ActorCritic, mb: dict[str, torch.Tensor], cfg: TrainConfig):
 
 
 def bc_loss(model: ActorCritic, mb: dict[str, torch.Tensor], cfg: TrainConfig):
-    """Imitation: cross-entropy on the teacher's actions + vf_coef * value MSE to the returns."""
+    """Imitation: cross-entropy on the teacher's actions (weighted by each decision's label
+    weight) + vf_coef * value MSE to the returns."""
     newlogp, entropy, newvalue = policy_terms(model, mb)
-    ce = -newlogp.mean()
+    w = mb["weight"]
+    ce = -(w * newlogp).sum() / w.sum()
     v_loss = 0.5 * ((newvalue - mb["ret"]) ** 2).mean()
     loss = ce + cfg.vf_coef * v_loss
     return loss, {"losses/bc_ce": ce.item(), "losses/value": v_loss.item(), "losses/entropy": entropy.mean().item()}

@@ -52,6 +52,9 @@ class Decision:
     logp: float
     value: float
     reward: float = 0.0
+    weight: float = 1.0
+    """Weight of this decision's label in the imitation loss (the rollout teacher's ``boost``
+    where looking ahead changed the policy's choice)."""
 
 
 @dataclass
@@ -197,10 +200,12 @@ class RolloutWorker:
             for k, (i, u) in enumerate(pending):
                 slot = self._slots[i]
                 a = executed = int(actions[k])
+                weight = 1.0
                 if self.improver is not None:
                     h, c = slot.h.copy(), slot.c.copy()
                     h[u], c[u] = h1[k], c1[k]
-                    a, _ = self.improver.choose(slot.env.unwrapped.sim, slot.env.builders, h, c, pol, logits[k])
+                    a, info = self.improver.choose(slot.env.unwrapped.sim, slot.env.builders, h, c, pol, logits[k])
+                    weight = self.improver.boost if info["changed"] else 1.0
                     if teacher_p >= 1.0 or self.rng.random() < teacher_p:
                         executed = a
                 elif self.teacher is not None:
@@ -208,7 +213,8 @@ class RolloutWorker:
                     if teacher_p >= 1.0 or self.rng.random() < teacher_p:
                         executed = a
                 slot.episode.sequences[u].append(Decision(frames[k], h0[k], c0[k], a,
-                                                          float(logits[k, a] - lse[k]), float(values[k])))
+                                                          float(logits[k, a] - lse[k]), float(values[k]),
+                                                          weight=weight))
                 slot.h[u], slot.c[u] = h1[k], c1[k]
                 slot.env.step(executed)
         return done
