@@ -24,11 +24,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from compare_policies import paired  # noqa: E402
+from compare_policies import add_episode_args, episode_args, paired  # noqa: E402
 
 from hetuav_ros.core.errors import InputError  # noqa: E402
 from hetuav_ros.core.generator import generate_scenario  # noqa: E402
-from hetuav_ros.core.testsets import SCENARIOS, TRAINING_SEED_LIMIT  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
 from hetuav_ros.policy.improve import RolloutTeacher, rollout_episode  # noqa: E402
 from hetuav_ros.policy.numpy_policy import load_policy  # noqa: E402
@@ -37,22 +36,11 @@ from hetuav_ros.policy.numpy_policy import load_policy  # noqa: E402
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("policy")
-    ap.add_argument("--scenarios", default="S1,S2,S3")
-    ap.add_argument("--episodes", type=int, default=16)
-    ap.add_argument("--first-seed", type=int, default=950_000)
+    add_episode_args(ap, 16)
     ap.add_argument("--k", type=int, default=3)
     ap.add_argument("--min-prob", type=float, default=0.02)
-    ap.add_argument("--json", help="write the per-episode results here too")
     a = ap.parse_args(argv)
-    scenarios = [s.strip() for s in a.scenarios.split(",") if s.strip()]
-    for s in scenarios:
-        if s not in SCENARIOS:
-            ap.error(f"--scenarios: unknown scenario {s!r}; known: {', '.join(SCENARIOS)}")
-    if a.episodes < 2:
-        ap.error(f"--episodes: {a.episodes}: need at least 2 for an interval")
-    seeds = range(a.first_seed, a.first_seed + a.episodes)
-    if a.first_seed < 0 or seeds[-1] >= TRAINING_SEED_LIMIT:
-        ap.error(f"--first-seed/--episodes: seeds must lie in [0, {TRAINING_SEED_LIMIT}) (test-set seeds are never used)")
+    scenarios, seeds = episode_args(ap, a)
     try:
         teacher = RolloutTeacher(a.k, a.min_prob)
         net = load_policy(a.policy)

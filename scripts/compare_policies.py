@@ -38,14 +38,16 @@ def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(rel.mean()), half
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("policies", nargs="+", help="policy files; the first is the reference")
+def add_episode_args(ap: argparse.ArgumentParser, episodes: int) -> None:
+    """--scenarios, --episodes, --first-seed, --json: which validation episodes to run."""
     ap.add_argument("--scenarios", default="S1,S2,S3")
-    ap.add_argument("--episodes", type=int, default=48, help="episodes per scenario")
+    ap.add_argument("--episodes", type=int, default=episodes, help="episodes per scenario")
     ap.add_argument("--first-seed", type=int, default=950_000)
-    ap.add_argument("--json", help="write the per-episode makespans here too")
-    a = ap.parse_args(argv)
+    ap.add_argument("--json", help="write the per-episode results here too")
+
+
+def episode_args(ap: argparse.ArgumentParser, a: argparse.Namespace) -> tuple[list[str], range]:
+    """(scenarios, seeds) from ``add_episode_args``' options; a bad one is ``ap.error``."""
     scenarios = [s.strip() for s in a.scenarios.split(",") if s.strip()]
     for s in scenarios:
         if s not in SCENARIOS:
@@ -55,6 +57,15 @@ def main(argv: list[str] | None = None) -> int:
     seeds = range(a.first_seed, a.first_seed + a.episodes)
     if a.first_seed < 0 or seeds[-1] >= TRAINING_SEED_LIMIT:
         ap.error(f"--first-seed/--episodes: seeds must lie in [0, {TRAINING_SEED_LIMIT}) (test-set seeds are never used)")
+    return scenarios, seeds
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("policies", nargs="+", help="policy files; the first is the reference")
+    add_episode_args(ap, 48)
+    a = ap.parse_args(argv)
+    scenarios, seeds = episode_args(ap, a)
     try:
         planners = [get_planner("policy", path=p, strategy="greedy") for p in a.policies]
     except InputError as e:

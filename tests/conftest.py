@@ -1,4 +1,5 @@
-"""Fixtures shared by the multi-process tests (ROS 2 and Zenoh swarms)."""
+"""Fixtures shared by the tests: a small random policy file, and clean-up checks for the
+multi-process tests (ROS 2 and Zenoh swarms)."""
 
 from __future__ import annotations
 
@@ -67,3 +68,26 @@ def check_killed_mission(out: Path, victim: int, notice_within_s: float):
     assert codes[f"uav_{victim}"] == -signal.SIGKILL
     assert all(c == 0 for u, c in codes.items() if u != f"uav_{victim}")
     return summary, inst, sched
+
+
+def write_random_policy(path: Path, seed: int = 0, scale: float = 0.3):
+    """A small policy (d_model 32, 4 heads) with random weights, saved to ``path`` in the
+    shipped format: (model config, weights). Untrained, so it makes varied decisions."""
+    import numpy as np
+
+    from hetuav_ros.policy.checkpoint import Checkpoint, save_checkpoint
+    from hetuav_ros.policy.spec import ModelConfig, param_shapes
+
+    cfg = ModelConfig(d_model=32, n_heads=4, ff_hidden=48)
+    rng = np.random.default_rng(seed)
+    weights = {k: (rng.normal(size=s) * scale).astype(np.float32) for k, s in param_shapes(cfg).items()}
+    save_checkpoint(path, Checkpoint(cfg, weights))
+    return cfg, weights
+
+
+@pytest.fixture(scope="module")
+def policy_file(tmp_path_factory) -> Path:
+    """``write_random_policy``'s file, one per test module."""
+    path = tmp_path_factory.mktemp("pol") / "random.npz"
+    write_random_policy(path)
+    return path

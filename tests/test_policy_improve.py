@@ -11,14 +11,9 @@ from hetuav_ros.core.generator import generate_scenario
 from hetuav_ros.core.observation import ObservationBuilder
 from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.policy.checkpoint import Checkpoint, save_checkpoint
 from hetuav_ros.policy.improve import (RolloutTeacher, greedy_finish, greedy_step, parse_teacher,
                                        rollout_episode)
-from hetuav_ros.policy.numpy_policy import NumpyPolicy
-from hetuav_ros.policy.spec import ModelConfig, param_shapes
-
-CFG = ModelConfig(d_model=32, n_heads=4, ff_hidden=48)
-
+from hetuav_ros.policy.numpy_policy import load_policy
 
 def small(seed: int, scenario: str = "S1"):
     """A scenario's types and skills with 8 tasks: every play-out is short (a random network
@@ -27,13 +22,9 @@ def small(seed: int, scenario: str = "S1"):
 
 
 @pytest.fixture(scope="module")
-def net_file(tmp_path_factory):
-    """A random network, as a NumpyPolicy and as the policy file the ``policy`` planner loads."""
-    rng = np.random.default_rng(0)
-    w = {k: (rng.normal(size=s) * 0.3).astype(np.float32) for k, s in param_shapes(CFG).items()}
-    path = tmp_path_factory.mktemp("pol") / "random.npz"
-    save_checkpoint(path, Checkpoint(CFG, w))
-    return NumpyPolicy(CFG, w), path
+def net_file(policy_file):
+    """The conftest's random policy, as a NumpyPolicy and as the file the ``policy`` planner loads."""
+    return load_policy(policy_file), policy_file
 
 
 def test_fork_is_independent_and_replays_identically():
@@ -65,7 +56,7 @@ def test_greedy_finish_is_greedy_inference(net_file, scenario, seed):
     net, path = net_file
     inst = generate_scenario(scenario, seed)
     ref = run_episode(inst, get_planner("policy", path=path), seed=seed).metrics
-    builders = [ObservationBuilder(inst, CFG.window, CFG.time_scale) for _ in range(inst.n)]
+    builders = [ObservationBuilder(inst, net.cfg.window, net.cfg.time_scale) for _ in range(inst.n)]
     h, c = net.initial_state(inst.n)
     got = greedy_finish(Simulator(inst, SimConfig(), seed=seed), builders, h, c, net)
     assert got["makespan"] == ref["makespan"] and got["decisions"] == ref["decisions"]
@@ -120,7 +111,7 @@ def test_greedy_step_leaves_the_simulator_alone(net_file):
     net, _ = net_file
     inst = generate_scenario("S1", 9)
     sim = Simulator(inst, SimConfig(), seed=9)
-    builders = [ObservationBuilder(inst, CFG.window, CFG.time_scale) for _ in range(inst.n)]
+    builders = [ObservationBuilder(inst, net.cfg.window, net.cfg.time_scale) for _ in range(inst.n)]
     h, c = net.initial_state(inst.n)
     u, d = sim.deciding, sim.decisions
     a, logits = greedy_step(sim, builders, h, c, net)

@@ -13,20 +13,6 @@ from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.core.view import FLYING
 from hetuav_ros.planners import get_planner, run_episode
 from hetuav_ros.planners.policy import DEFAULT_POLICY, post_decision_view
-from hetuav_ros.policy.checkpoint import Checkpoint, save_checkpoint
-from hetuav_ros.policy.spec import ModelConfig, param_shapes
-
-CFG = ModelConfig(d_model=32, n_heads=4, ff_hidden=48)
-
-
-@pytest.fixture(scope="module")
-def policy_file(tmp_path_factory):
-    rng = np.random.default_rng(0)
-    w = {k: (rng.normal(size=s) * 0.3).astype(np.float32) for k, s in param_shapes(CFG).items()}
-    path = tmp_path_factory.mktemp("pol") / "random.npz"
-    save_checkpoint(path, Checkpoint(CFG, w))
-    return path
-
 
 @pytest.mark.parametrize("strategy,kw", [("greedy", {}), ("sample", {"n_samples": 1}), ("sample", {"n_samples": 5}),
                                          ("boltzmann", {"temperature": 0.5})])

@@ -294,16 +294,10 @@ def test_a_uav_whose_liveliness_is_never_seen_is_started_by_its_hellos():
 
 def test_lockstep_with_the_policy_planner_reproduces_the_simulator(tmp_path):
     """Each UAV agent holds its own policy planner (its own LSTM state and observation window)."""
-    try:
-        from hetuav_ros.policy.checkpoint import Checkpoint, save_checkpoint
-        from hetuav_ros.policy.spec import ModelConfig, param_shapes
-    except ImportError as e:  # the policy package is another issue's; skip only if it is absent
-        pytest.skip(f"policy package not available: {e}")
-    cfg = ModelConfig(d_model=32, n_heads=4, ff_hidden=48)
-    rng = np.random.default_rng(0)
-    weights = {k: (rng.normal(size=s) * 0.3).astype(np.float32) for k, s in param_shapes(cfg).items()}
+    from conftest import write_random_policy
+
     path = tmp_path / "random.npz"
-    save_checkpoint(path, Checkpoint(cfg, weights))
+    write_random_policy(path)
     inst = generate_scenario("S1", 5)
     ref = run_episode(inst, get_planner("policy", path=path), seed=3, perturbation=PERTURBED)
     res = run_mission(inst, planner="policy", planner_options={"path": str(path)}, seed=3, perturbation=PERTURBED)
