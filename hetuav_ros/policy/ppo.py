@@ -679,6 +679,7 @@ def train(cfg: TrainConfig) -> Path:
                       flush=True)
                 if bc_done % cfg.save_every == 0 or bc_done == cfg.bc_updates:
                     save_run(run, model, optimizer, cfg, progress_state(start_update))
+                    plot_curve(run / "progress.csv", run / "learning_curve.png")
             optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5, foreach=True)  # fresh for PPO
 
         # ---- PPO
