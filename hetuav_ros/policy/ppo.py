@@ -510,7 +510,7 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
             m = ~np.isnan(s)
             if m.any():
                 axes[2].axhline(s[m][-1], linestyle="--", color="gray", linewidth=0.8)
-    axes[1].set_title("training makespan (sampled actions)")
+    axes[1].set_title("training makespan (executed: sampled, or the teacher's)")
     axes[2].set_title("validation makespan (greedy; dashed: greedy planner)")
     for ax in axes:
         ax.set_xlabel("update (negative: imitation rounds)")
