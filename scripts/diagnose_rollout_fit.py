@@ -2,10 +2,11 @@
 """Can the network learn the rollout teacher's labels, and do they carry over to fresh states?
 
     .venv/bin/python scripts/diagnose_rollout_fit.py policies/hetuav_policy.npz \
-        --train-decisions 2048 --held-decisions 1024 --epochs 32 --learning-rate 1e-4
+        --train-decisions 2048 --held-decisions 1024 --epochs 32 --learning-rate 1e-4 \
+        [--train-sets 3 --workers 2]
 
 Collects two sets of decisions labelled by ``--bc-teacher rollout:k=3,min_prob=0.02``
-from the policy (training seeds: one set to fit, one held out; S1-S3), then fits the
+from the policy (training seeds: ``--train-sets`` sets to fit, one held out; S1-S3), then fits the
 policy's network to the first set by the imitation loss for ``--epochs`` passes, and
 prints after 1, 2, 4, ... passes how often the network's greedy choice equals the label,
 separately for the labels the teacher CHANGED (looking ahead beat the greedy choice) and
@@ -43,6 +44,21 @@ def collect(ckpt, seed: int, decisions: int):
     return w.collect(decisions, -0.5)
 
 
+def _collect_job(job):
+    path, seed, decisions = job
+    limit_blas_threads(1)
+    return collect(load_checkpoint(path), seed, decisions)
+
+
+def collect_sets(path: str, ckpt, jobs: list[tuple[int, int]], workers: int):
+    """One list of episodes per (seed, decisions) job, ``workers`` processes at a time."""
+    if workers <= 1:
+        return [collect(ckpt, seed, n) for seed, n in jobs]
+    import multiprocessing as mp
+    with mp.get_context("spawn").Pool(workers) as pool:
+        return pool.map(_collect_job, [(path, seed, n) for seed, n in jobs])
+
+
 def chunks(eps):
     return ppo.make_chunks(ppo.compute_gae(eps, 0.99, 1.0, 0.1, use_values=False), 32)
 
@@ -73,9 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=32)
     ap.add_argument("--learning-rate", type=float, default=1e-4)
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--train-sets", type=int, default=1,
+                    help="fit on this many sets of --train-decisions (seeds --seed, --seed+2, ...)")
+    ap.add_argument("--workers", type=int, default=1, help="processes collecting the sets")
     a = ap.parse_args(argv)
     for flag, v in (("--train-decisions", a.train_decisions), ("--held-decisions", a.held_decisions),
-                    ("--epochs", a.epochs)):
+                    ("--epochs", a.epochs), ("--train-sets", a.train_sets), ("--workers", a.workers)):
         if v < 1:
             ap.error(f"{flag}: {v}: must be >= 1")
     if not a.learning_rate > 0:
@@ -88,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     t0 = time.time()
-    train, held = collect(ckpt, a.seed, a.train_decisions), collect(ckpt, a.seed + 1, a.held_decisions)
+    jobs = [(a.seed + 1, a.held_decisions)] + [(a.seed + 2 * i, a.train_decisions) for i in range(a.train_sets)]
+    sets = collect_sets(a.policy, ckpt, jobs, a.workers)
+    held, train = sets[0], [e for eps in sets[1:] for e in eps]
     print(f"collected {sum(e.decisions for e in train)} + {sum(e.decisions for e in held)} decisions "
           f"in {time.time() - t0:.0f} s", flush=True)
     cfg = ppo.parse_args(["--learning-rate", str(a.learning_rate)])
