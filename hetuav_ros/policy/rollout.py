@@ -206,12 +206,10 @@ class RolloutWorker:
                     h[u], c[u] = h1[k], c1[k]
                     a, info = self.improver.choose(slot.env.unwrapped.sim, slot.env.builders, h, c, pol, logits[k])
                     weight = self.improver.boost if info["changed"] else 1.0
-                    if teacher_p >= 1.0 or self.rng.random() < teacher_p:
-                        executed = a
                 elif self.teacher is not None:
                     a = int(slot.teacher.decide(slot.env.unwrapped.sim.view(u)))
-                    if teacher_p >= 1.0 or self.rng.random() < teacher_p:
-                        executed = a
+                if self.teacher is not None and (teacher_p >= 1.0 or self.rng.random() < teacher_p):
+                    executed = a
                 slot.episode.sequences[u].append(Decision(frames[k], h0[k], c0[k], a,
                                                           float(logits[k, a] - lse[k]), float(values[k]),
                                                           weight=weight))
