@@ -75,6 +75,11 @@ def test_lockstep_reproduces_the_in_process_schedule(scenario, seed, pert, cfg):
     assert st.rejected_decisions == 0
     assert sum(u.barrier_timeouts for u in res.uavs) == 0
     assert res.world.msgs.rejected == {} and all(u.msgs.rejected == {} for u in res.uavs)
+    for u in res.uavs:  # each UAV timed each of its own decisions (one sample per decision)
+        timing = u.timing.samples
+        assert len(timing["decide_wall"]) == len(timing["free_to_decided"]) == u.decisions
+        assert all(0 <= cpu <= wall + 1e-3 for cpu, wall in zip(timing["view_cpu"], timing["view_wall"]))
+        assert u.stats()["mission_cpu_s"] >= 0
 
 
 def test_uavs_hear_only_the_world_states_that_concern_them():

@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..core.errors import HetuavError, InputError
-from ..transport.dds import clean_shm, dds_environment, free_udp_port, pick_domain_id
+from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX
 
@@ -157,7 +157,7 @@ class Swarm:
         if death_grace is None:
             # A lost DDS lease can be a starved process that recovers; a Zenoh token is lost
             # only when the process's links close (it died), so no grace is needed there.
-            death_grace = 0.0 if transport == "zenoh" else 0.45
+            death_grace = 0.0 if transport == "zenoh" else DEATH_GRACE_S
         self.out = Path(out_dir)
         self.logs = self.out / "logs"
         self.instance_path = Path(instance_path).resolve()

@@ -19,6 +19,7 @@ from ..core.errors import HetuavError
 from ..core.schedule import write_atomic
 from ..core.validate import validate_schedule
 from ..transport.base import TOPIC_WORLD, Transport
+from ..transport.dds import DEATH_GRACE_S
 from .common import STATUS_PREFIX, MissionSpec, parse_json_param, perturbation_from, run_loop, setup_logging
 from .uav_agent import UavAgent
 from .world_agent import FREE, LOCKSTEP, WorldAgent
@@ -31,7 +32,7 @@ WORLD_PARAMETERS: dict[str, Any] = {
     "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "sim_config": "{}",
     "perturbation": "{}", "time_mode": LOCKSTEP, "time_scale": 10.0, "planner": "greedy", "planner_options": "{}",
     "output_dir": "", "record": "", "recording_id": "", "discovery_timeout": 120.0, "decision_timeout": 10.0,
-    "death_grace": 0.45, "status": False, "log_level": "info"}
+    "death_grace": DEATH_GRACE_S, "status": False, "log_level": "info"}
 """The world process's parameters and their defaults (meanings: ``world_sim``'s docstring)."""
 
 UAV_SPIN_PERIOD = 0.05

@@ -21,6 +21,7 @@ agree (docs/ROS.md, "CCT").
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,6 +45,30 @@ class Countdown:
     """The task's start count when the pre-lock was taken."""
     deadline: float | None
     """None with CCT off: the pre-lock never expires."""
+
+
+class DecisionTiming:
+    """Where the wall time of this UAV's decisions goes inside its process (``stats()``,
+    logged when the node ends; docs/ROS.md "Session 6"). Per decision: ``free_to_decided``
+    (the UAV learnt it was free -> its planner answered: barrier wait, view, decide),
+    ``view`` (building the view from the belief) and ``decide`` (``planner.decide``: with the
+    policy, observation frame + forward pass), each as wall and as this thread's CPU time
+    (wall minus CPU = time spent waiting for a core); per broadcast in the mission,
+    ``publish`` (encode + the transport's publish call)."""
+
+    NAMES = ("free_to_decided", "view_wall", "view_cpu", "decide_wall", "decide_cpu", "publish_wall", "publish_cpu")
+
+    def __init__(self) -> None:
+        self.samples: dict[str, list[float]] = {name: [] for name in self.NAMES}
+
+    def add(self, **seconds: float) -> None:
+        for name, x in seconds.items():
+            self.samples[name].append(x)
+
+    def to_dict(self) -> dict[str, dict[str, float]]:
+        """Milliseconds: median and max of each measure that has samples."""
+        return {name: {"median": round(1e3 * float(np.median(xs)), 3), "max": round(1e3 * max(xs), 3)}
+                for name, xs in self.samples.items() if xs}
 
 
 class UavAgent:
@@ -83,6 +108,8 @@ class UavAgent:
         self.decisions = self.rollbacks = self.commits = self.barrier_timeouts = self.own_illegal = 0
         self.last_hello = -1e9
         self.last_world_wall = transport.wall_time()
+        self.timing = DecisionTiming()
+        self.cpu_at_start: float | None = None  # process CPU seconds when the mission started
         planner.reset(instance, int(seed))
         transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
         # only the world states that concern this UAV (the world addresses them: ``WorldAgent._to``)
@@ -126,6 +153,8 @@ class UavAgent:
         self.last_world_wall = self.tr.wall_time()
         if msg.phase == "discovery":
             return
+        if not self.running:
+            self.cpu_at_start = time.process_time()
         self.running = True
         if msg.phase == "done":
             self.finished = True
@@ -184,8 +213,12 @@ class UavAgent:
         self.answered = req.ticket
         # With sync: only what the world has acted on (peers' answers still queued behind
         # this one in the simulator's order are not in the simulator's view either).
+        w0, c0 = time.perf_counter(), time.thread_time()
         view = self.belief.view(upto=ws.applied if req.sync else None)
+        w1, c1 = time.perf_counter(), time.thread_time()
         action = self.planner.decide(view)
+        self.timing.add(free_to_decided=self.tr.wall_time() - self.free_wall, view_wall=w1 - w0, view_cpu=c1 - c0,
+                        decide_wall=time.perf_counter() - w1, decide_cpu=time.thread_time() - c1)
         if not isinstance(action, (int, np.integer)) or not 0 <= action < view.mask.shape[0] or not view.mask[action]:
             self.own_illegal += 1
             self.log.error("planner %s returned %r, not legal here: taking the first legal action",
@@ -213,7 +246,10 @@ class UavAgent:
         self.seq += 1
         msg = UavBroadcast(run=self.run, uav=self.uav, seq=self.seq, **fields)
         self.belief.hear(msg)
+        w0, c0 = time.perf_counter(), time.thread_time()
         self.tr.publish(TOPIC_BROADCAST, self.codec.encode(msg))
+        if self.running:
+            self.timing.add(publish_wall=time.perf_counter() - w0, publish_cpu=time.thread_time() - c0)
 
     # ================================================================== the crank
     def tick(self) -> None:
@@ -243,4 +279,6 @@ class UavAgent:
     def stats(self) -> dict[str, Any]:
         return {"uav": self.uav, "decisions": self.decisions, "rollbacks": self.rollbacks, "commits": self.commits,
                 "barrier_timeouts": self.barrier_timeouts, "own_illegal": self.own_illegal,
+                "timing_ms": self.timing.to_dict(),
+                "mission_cpu_s": None if self.cpu_at_start is None else round(time.process_time() - self.cpu_at_start, 3),
                 "messages": self.msgs.to_dict()}

@@ -11,7 +11,7 @@ Protocol (docs/ROS.md has the diagrams):
 - Discovery: the world publishes ``discovery`` states; every UAV says ``hello`` with the
   peers it hears and its mission digest. The mission starts when every UAV is up (alive by
   liveliness, or said hello within ``HELLO_FRESH_S``: fifty processes starting on two cores
-  miss their 0.5 s liveliness leases again and again, and waiting until all fifty leases
+  miss their liveliness leases again and again, and waiting until all fifty leases
   hold at one instant cost most of the discovery time; and Fast DDS now and then never
   reports one UAV's liveliness at all), hears every other UAV and has the same digest. A
   UAV up only by its hellos when the mission starts gets the ``death_grace`` of a
@@ -60,6 +60,7 @@ from ..core.schedule import Schedule
 from ..core.simulator import Simulator, cct_countdown
 from ..core.view import FAILED, RUNNING
 from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
+from ..transport.dds import DEATH_GRACE_S
 
 LOCKSTEP, FREE = "lockstep", "free"
 HELLO_FRESH_S = 2.5
@@ -138,7 +139,7 @@ class WorldAgent:
                  mode: str = LOCKSTEP, time_scale: float = 10.0, planner_info: dict[str, Any] | None = None,
                  logger: logging.Logger | None = None, recorder: Any = None,
                  discovery_timeout: float = 120.0, decision_timeout: float = 10.0, repeat_after: float = 1.0,
-                 clock_hz: float = 20.0, death_grace: float = 0.45, address_all_every: float = 1.0,
+                 clock_hz: float = 20.0, death_grace: float = DEATH_GRACE_S, address_all_every: float = 1.0,
                  on_instant: Callable[[float], None] | None = None):
         if mode not in (LOCKSTEP, FREE):
             raise ValueError(f"mode = {mode!r}: expected {LOCKSTEP!r} or {FREE!r}")

@@ -43,6 +43,19 @@ DOMAIN_MIN, DOMAIN_MAX = 101, 199
 
 log = logging.getLogger("hetuav.dds")
 
+LIVELINESS_LEASE_S = 0.85
+"""The liveliness lease of every agent's ``/hetuav/alive/<name>`` publisher (``ros2.ALIVE_QOS``).
+rmw_fastrtps asserts AUTOMATIC liveliness every 2/3 of the lease, and Fast DDS sends each
+assertion to every participant of the domain (WLP), so the swarm's background traffic is
+N^2 / (2/3 lease): 7 500 datagrams/s for 50 UAVs at the earlier 0.5 s, which took about a
+quarter of this 2-core machine and pushed the p99 decision latency over 50 ms
+(docs/ROS.md, "Session 6"); 0.85 s sends 41 % fewer."""
+DEATH_GRACE_S = 0.05
+"""How long a lost DDS liveliness must last before the world fails the UAV (``death_grace``).
+Lease + grace (0.90 s) bounds the notice of a killed UAV (target <= 1 s; the rest is
+delivery) and is also how long a starved but healthy process may go without asserting;
+the earlier 0.5 s lease + 0.45 s grace (0.95 s) asserted 1.7x as often."""
+
 
 def profile_path() -> Path:
     p = Path(os.environ.get(PROFILE_ENV, PROFILE))

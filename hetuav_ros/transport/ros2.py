@@ -33,10 +33,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from .base import OnAlive, OnMessage, Transport, matching
+from .dds import LIVELINESS_LEASE_S
 
 TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world"}
-LEASE_S = 0.5
-"""Liveliness lease (s): a killed node is noticed after at most about this long."""
+LEASE_S = LIVELINESS_LEASE_S
+"""Liveliness lease (s): a killed node is noticed after at most about this long (``dds.LIVELINESS_LEASE_S``)."""
 
 MESSAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)

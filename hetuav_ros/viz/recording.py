@@ -226,6 +226,10 @@ class MissionRecorder:
         batcher = rr.ChunkBatcherConfig(flush_tick=1e6, flush_num_bytes=2**30) if batch_all else None
         self.rec = rr.RecordingStream(app_id, recording_id=self.recording_id, batcher_config=batcher)
         self.rec.save(str(self.path))
+        # Build (and drop) one of each archetype logged later: their converters import
+        # pyarrow modules on first use, ~2 s on this machine, which must not happen in a
+        # UAV's first decision of the mission (its loop would stall; docs/ROS.md).
+        rr.TextLog("", level="DEBUG"), rr.AnyValues(kind="", action=0), rr.BarChart([0.0])
         self.instance: Instance | None = None
         self._closed = False
         self._rollbacks = 0
