@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import random
+import time
 
 import numpy as np
 import pytest
@@ -253,26 +254,35 @@ def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeou
 
 
 @pytest.mark.parametrize("comes_back", [True, False])
-def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back):
+def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back, monkeypatch):
     """uav_2's liveliness lapses in discovery and it keeps saying hello: the mission starts
-    (it is up by its hellos); if the liveliness comes back the mission is run_episode's,
-    otherwise the UAV gets the death grace from the start and is then failed."""
+    (it is up by its hellos). If the liveliness comes back 0.3 s into the mission (longer
+    than the 0.05 s DDS grace, within what its hellos vouch for) the UAV is not failed and
+    the mission is run_episode's; if it never comes back, the UAV is failed once its last
+    hello is HELLO_FRESH_S old (shortened here so that it happens within the mission)."""
+    from hetuav_ros.ros import world_agent
+
     inst = generate_scenario("S1", 0)
     ref = run_episode(inst, get_planner("greedy"), seed=0)
-    seen = {"lapsed": False, "restored": False}
+    seen = {"lapsed": False, "stalled": False, "restored": False}
     holder = {}
+    if not comes_back:
+        monkeypatch.setattr(world_agent, "HELLO_FRESH_S", 0.2)
 
     def on_round():
         w = holder["world"]
         if w.phase == "discovery" and w.alive[2] and not seen["lapsed"]:
             w.on_alive("uav_2", False)
             seen["lapsed"] = True
+        elif w.phase == "running" and comes_back and not seen["stalled"]:
+            time.sleep(0.3)  # the world ticks once more before the liveliness is back
+            seen["stalled"] = True
         elif w.phase == "running" and comes_back and not seen["restored"]:
             w.on_alive("uav_2", True)
             seen["restored"] = True
 
     res = run_mission_hooked(inst, lambda w, u, b: holder.update(world=w), planner="greedy", seed=0,
-                             on_round=on_round, discovery_timeout=30.0, death_grace=0.45 if comes_back else 0.0)
+                             on_round=on_round, discovery_timeout=30.0, death_grace=0.05 if comes_back else 0.0)
     assert seen["lapsed"] and res.outcome == "success"
     assert res.world.stats.not_discovered == [] and res.world.stats.discovery_s < 5.0
     assert validate_schedule(inst, res.schedule) == []

@@ -15,7 +15,8 @@ Protocol (docs/ROS.md has the diagrams):
   hold at one instant cost most of the discovery time; and Fast DDS now and then never
   reports one UAV's liveliness at all), hears every other UAV and has the same digest. A
   UAV up only by its hellos when the mission starts gets the ``death_grace`` of a
-  liveliness loss from that instant if its liveliness was ever seen; if never, its death
+  liveliness loss from that instant, and at least until its last hello is ``HELLO_FRESH_S``
+  old, if its liveliness was ever seen; if never, its death
   shows as silence (``decision_timeout``), and it is listed in ``liveliness_unseen``. If that has not happened
   after ``discovery_timeout``, it starts with the largest group found that hears itself
   completely, and the others are failed at t = 0 (reported as ``not_discovered``).
@@ -366,8 +367,12 @@ class WorldAgent:
         for u in (int(u) for u in np.flatnonzero(~self.alive)):
             if u in self.dead:
                 continue
-            if self.ever_alive[u]:  # up by its hellos, liveliness lapsed: the usual grace from now
-                self.lost_since.setdefault(u, now)
+            if self.ever_alive[u]:
+                # Up by its hellos, liveliness lapsed (a process starved while fifty start):
+                # the grace from now, and no less than its hellos vouch for (HELLO_FRESH_S
+                # after the last), as in discovery. With a grace of a few tens of ms a
+                # lapse that began in discovery failed healthy UAVs at t = 0 (session 6).
+                self.lost_since.setdefault(u, max(now, self.last_hello_wall[u] + HELLO_FRESH_S - self.death_grace))
             else:
                 self.stats.liveliness_unseen.append(u)
                 self.log.warning("uav_%d's liveliness was never seen (its hellos were): a death of it will show "
