@@ -256,10 +256,10 @@ def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeou
 @pytest.mark.parametrize("comes_back", [True, False])
 def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back, monkeypatch):
     """uav_2's liveliness lapses in discovery and it keeps saying hello: the mission starts
-    (it is up by its hellos). If the liveliness comes back 0.3 s into the mission (longer
-    than the 0.05 s DDS grace, within what its hellos vouch for) the UAV is not failed and
-    the mission is run_episode's; if it never comes back, the UAV is failed once its last
-    hello is HELLO_FRESH_S old (shortened here so that it happens within the mission)."""
+    (it is up by its hellos). The world then stalls 0.3 s (longer than the 0.05 s DDS grace,
+    within what the hellos vouch for). If the liveliness comes back after that the UAV is not
+    failed and the mission is run_episode's; if it never comes back, the UAV is failed once
+    its last hello is HELLO_FRESH_S old (shortened here to 0.2 s, inside the stall)."""
     from hetuav_ros.ros import world_agent
 
     inst = generate_scenario("S1", 0)
@@ -274,8 +274,8 @@ def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back,
         if w.phase == "discovery" and w.alive[2] and not seen["lapsed"]:
             w.on_alive("uav_2", False)
             seen["lapsed"] = True
-        elif w.phase == "running" and comes_back and not seen["stalled"]:
-            time.sleep(0.3)  # the world ticks once more before the liveliness is back
+        elif w.phase == "running" and not seen["stalled"]:
+            time.sleep(0.3)  # the world ticks again 0.3 s into the mission (a mission here takes ~0.04 s)
             seen["stalled"] = True
         elif w.phase == "running" and comes_back and not seen["restored"]:
             w.on_alive("uav_2", True)
