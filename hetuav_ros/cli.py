@@ -133,8 +133,20 @@ examples:
   hetuav simulate inst.json --no-cct       # the "w/o CCT" ablation"""
 
 
-def _perturbation(args: argparse.Namespace):
-    """The ``Perturbation`` of the options; its errors are reported against the option names."""
+def add_perturbation_args(p: argparse.ArgumentParser) -> None:
+    """The perturbation options of paper section 5.5 (``hetuav simulate``, ``hetuav bench``,
+    ``scripts/launch_swarm.py``); ``perturbation_from_args`` reads them back."""
+    p.add_argument("--failure-prob", type=float, default=0.0, metavar="P",
+                   help="each UAV fails with this probability, in [0, 1] (default 0)")
+    p.add_argument("--param-variation", type=float, default=0.0, metavar="V",
+                   help="speeds and durations vary in [1-V, 1+V] x nominal, V in [0, 1] (default 0)")
+    p.add_argument("--dynamic-rate", type=float, default=0.0, metavar="R",
+                   help="share of tasks that appear during the episode, in [0, 1] (default 0)")
+
+
+def perturbation_from_args(args: argparse.Namespace):
+    """The ``Perturbation`` of ``add_perturbation_args``'s options; its errors are reported
+    against the option names (``InputError`` with field ``--failure-prob`` etc.)."""
     from .core.config import Perturbation
 
     values = {"failure_prob": args.failure_prob, "param_variation": args.param_variation,
@@ -209,7 +221,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if Path(args.record).is_dir():
             raise CliError(f"--record = {args.record!r}: is a directory; give a file name")
     instance = _instance_from_args(args)
-    perturbation = _perturbation(args)
+    perturbation = perturbation_from_args(args)
     config = SimConfig(cct=not args.no_cct)
     planner = _planner(args.planner, args.strategy, _planner_options(args.planner_opt))
 
@@ -607,12 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a planner constructor option, VALUE as JSON (repeatable), e.g. n_samples=10")
     p.add_argument("--seed", type=int, default=0, help="episode seed: perturbations, planner randomness (default 0)")
     p.add_argument("--no-cct", action="store_true", help="switch the Cascaded Commitment Timeout off (ablation)")
-    p.add_argument("--failure-prob", type=float, default=0.0, metavar="P",
-                   help="each UAV fails with this probability, in [0, 1] (default 0)")
-    p.add_argument("--param-variation", type=float, default=0.0, metavar="V",
-                   help="speeds and durations vary in [1-V, 1+V] x nominal, V in [0, 1] (default 0)")
-    p.add_argument("--dynamic-rate", type=float, default=0.0, metavar="R",
-                   help="share of tasks that appear during the episode, in [0, 1] (default 0)")
+    add_perturbation_args(p)
     p.add_argument("-o", "--output", metavar="SCHEDULE", help="write the schedule (JSON) here")
     p.add_argument("--gantt", metavar="PNG", help="write a Gantt chart of the schedule here")
     p.add_argument("--record", metavar="RRD", help="write a Rerun recording of the mission here (needs rerun-sdk)")

@@ -38,7 +38,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hetuav_ros.cli import format_number, print_metrics, print_table  # noqa: E402
+from hetuav_ros.cli import (add_perturbation_args, format_number, perturbation_from_args, print_metrics,  # noqa: E402
+                            print_table)
 from hetuav_ros.core.errors import HetuavError, InputError  # noqa: E402
 
 PROG = "launch_swarm"
@@ -66,9 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-scale", type=float, default=10.0, metavar="X",
                    help="free mode: simulation time units per wall second (default 10)")
     p.add_argument("--no-cct", action="store_true", help="switch the Cascaded Commitment Timeout off")
-    p.add_argument("--failure-prob", type=float, default=0.0, metavar="P", help="drawn UAV failures, in [0, 1]")
-    p.add_argument("--param-variation", type=float, default=0.0, metavar="V", help="speed/duration variation")
-    p.add_argument("--dynamic-rate", type=float, default=0.0, metavar="R", help="share of tasks appearing late")
+    add_perturbation_args(p)
     p.add_argument("--kill", action="append", default=[], metavar="UAV@T",
                    help="SIGKILL that UAV's process at simulation time T, e.g. uav_3@5.0 (repeatable)")
     p.add_argument("--kill-fraction", type=float, default=0.0, metavar="F",
@@ -171,7 +170,7 @@ def ros2_uav_ids(args, n: int) -> list[int] | None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from hetuav_ros.core.config import Perturbation, SimConfig
+    from hetuav_ros.core.config import SimConfig
     from hetuav_ros.core.generator import generate_scenario
     from hetuav_ros.core.instance_io import load_instance, save_instance
     from hetuav_ros.ros.launch import Swarm
@@ -182,8 +181,7 @@ def main(argv=None) -> int:
         raise Usage(f"--time-scale = {args.time_scale}: expected a finite number > 0")
     instance = load_instance(args.instance) if args.instance else generate_scenario(
         args.scenario, args.seed if args.instance_seed is None else args.instance_seed)
-    pert = Perturbation(failure_prob=args.failure_prob, param_variation=args.param_variation,
-                        dynamic_rate=args.dynamic_rate)
+    pert = perturbation_from_args(args)
     sim = {} if not args.no_cct else {"cct": False}
     SimConfig(**sim)
     planner, options = choose_planner(args)

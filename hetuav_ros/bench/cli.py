@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from ..cli import add_perturbation_args, perturbation_from_args
 from ..core.errors import InputError
 from ..planners.base import option_value
 from . import report
@@ -79,12 +80,7 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, metavar="J",
                    help=f"worker processes (default: the number of cores, {os.cpu_count()}); 1 = in this process")
     p.add_argument("--out", default="out/bench", metavar="DIR", help="output directory (default out/bench)")
-    p.add_argument("--failure-prob", type=float, default=0.0, metavar="P",
-                   help="each UAV fails with this probability, in [0, 1] (default 0)")
-    p.add_argument("--param-variation", type=float, default=0.0, metavar="V",
-                   help="speeds and durations vary in [1-V, 1+V] x nominal, V in [0, 1] (default 0)")
-    p.add_argument("--dynamic-rate", type=float, default=0.0, metavar="R",
-                   help="share of tasks that appear during the episode, in [0, 1] (default 0)")
+    add_perturbation_args(p)
     p.add_argument("--no-cct", action="store_true", help="online planners without CCT (offline plans never use it)")
     p.add_argument("--planner-opt", nargs="+", action="extend", default=[], metavar="NAME.KEY=VALUE",
                    help="a planner constructor option, VALUE as JSON (5, 0.5, true, \"x\") or a bare string")
@@ -140,10 +136,10 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
                      "--param-variation and --dynamic-rate")
     if (args.factorial or args.levels) and not args.robustness:
         raise _error("--factorial" if args.factorial else "--levels", True, "goes with --robustness")
-    for option, v in (("--failure-prob", args.failure_prob), ("--param-variation", args.param_variation),
-                      ("--dynamic-rate", args.dynamic_rate)):
-        if not 0.0 <= v <= 1.0:
-            raise _error(option, v, "must be a number in [0, 1]")
+    try:
+        perturbation_from_args(args)
+    except InputError as e:
+        raise _error(e.field, e.value, e.reason) from None
     levels = [float(x) for x in (args.levels or DEFAULT_LEVELS)]
     for x in levels:
         if not 0.0 <= x <= 1.0:
