@@ -49,9 +49,23 @@ def test_parity_random_sizes(kw):
         np.testing.assert_allclose(softmax(ln), pt, atol=1e-5)
 
 
-def test_inference_imports_no_torch():
-    """A UAV process loading the policy and planning never imports torch."""
+def test_inference_imports_no_torch_and_no_scipy():
+    """A UAV process loading the policy and deciding never imports torch, nor scipy (0.19 s
+    of imports per process, which a 50-UAV swarm paid on 2 cores before discovery)."""
     code = ("import sys; import hetuav_ros.policy.numpy_policy, hetuav_ros.policy.rollout, hetuav_ros.planners.policy; "
-            "print('torch' in sys.modules)")
+            "from hetuav_ros.planners import get_planner, run_episode; "
+            "from hetuav_ros.core.generator import generate_scenario; "
+            "run_episode(generate_scenario('S1', 0), get_planner('policy'), seed=0); "
+            "print('torch' in sys.modules, 'scipy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False False"
+
+
+def test_numpy_sigmoid_matches_the_logistic_function():
+    from hetuav_ros.policy.numpy_policy import expit
+
+    x = np.linspace(-120, 120, 48001, dtype=np.float32)
+    exact = 1.0 / (1.0 + np.exp(-x.astype(np.float64)))
+    y = expit(x)
+    assert y.dtype == np.float32 and np.all(np.isfinite(y))
+    np.testing.assert_allclose(y, exact, atol=2e-7, rtol=0)

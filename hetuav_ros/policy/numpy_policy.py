@@ -14,12 +14,19 @@ import math
 from pathlib import Path
 
 import numpy as np
-from scipy.special import expit
 
 from .checkpoint import Checkpoint, load_checkpoint
 from .spec import ModelConfig
 
 _NEG_INF = np.float32(-np.inf)
+_HALF = np.float32(0.5)
+
+
+def expit(x: np.ndarray) -> np.ndarray:
+    """The logistic sigmoid, as 0.5 + 0.5 tanh(x / 2): exact in float32 for any x (no overflow),
+    and numpy only. ``scipy.special.expit`` cost every UAV process 0.19 s of imports (scipy),
+    9.5 s of CPU for a 50-UAV swarm starting on 2 cores (docs/ROS.md, "Session 6")."""
+    return _HALF + _HALF * np.tanh(_HALF * x)
 
 
 def load_policy(path: str | Path) -> "NumpyPolicy":

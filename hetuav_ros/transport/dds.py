@@ -50,11 +50,13 @@ assertion to every participant of the domain (WLP), so the swarm's background tr
 N^2 / (2/3 lease): 7 500 datagrams/s for 50 UAVs at the earlier 0.5 s, which took about a
 quarter of this 2-core machine and pushed the p99 decision latency over 50 ms
 (docs/ROS.md, "Session 6"); 0.85 s sends 41 % fewer."""
-DEATH_GRACE_S = 0.05
+DEATH_GRACE_S = 0.1
 """How long a lost DDS liveliness must last before the world fails the UAV (``death_grace``).
-Lease + grace (0.90 s) bounds the notice of a killed UAV (target <= 1 s; the rest is
-delivery) and is also how long a starved but healthy process may go without asserting;
-the earlier 0.5 s lease + 0.45 s grace (0.95 s) asserted 1.7x as often."""
+Lease + grace (0.95 s) bounds the notice of a killed UAV (target <= 1 s) and is also how
+long a starved but healthy process may go without asserting: the same as the earlier 0.5 s
+lease + 0.45 s grace, which asserted 1.7x as often. The grace also absorbs the world's own
+delay between taking the "lost" and the "back" event (0.05 s failed one healthy UAV in 12
+S4 missions at load average 70, session 6)."""
 
 
 def profile_path() -> Path:
