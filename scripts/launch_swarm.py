@@ -95,8 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the whole run, s (default 900)")
     p.add_argument("--discovery-timeout", type=float, default=120.0, help="seconds to wait for every node")
     p.add_argument("--death-grace", type=float, metavar="S",
-                   help="seconds a UAV's lost liveliness must last before it is failed (default 0.1 with DDS, "
-                        "on top of its 0.85 s lease, which a starved process can miss: raise it on an overloaded "
+                   help="seconds a UAV's lost liveliness must last before it is failed (default 0.45 with DDS, "
+                        "on top of its 0.5 s lease, which a starved process can miss: raise it on an overloaded "
                         "machine; "
                         "0 with --transport zenoh, whose tokens go only when a process's links close)")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))

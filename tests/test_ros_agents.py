@@ -256,7 +256,7 @@ def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeou
 @pytest.mark.parametrize("comes_back", [True, False])
 def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back, monkeypatch):
     """uav_2's liveliness lapses in discovery and it keeps saying hello: the mission starts
-    (it is up by its hellos). The world then stalls 0.3 s (longer than the 0.1 s DDS grace,
+    (it is up by its hellos). The world then stalls 0.3 s (longer than the 0.1 s grace given here,
     within what the hellos vouch for). If the liveliness comes back after that the UAV is not
     failed and the mission is run_episode's; if it never comes back, the UAV is failed once
     its last hello is HELLO_FRESH_S old (shortened here to 0.2 s, inside the stall)."""

@@ -26,7 +26,7 @@ record             string   Rerun part file of the world ("" = none)
 recording_id       string   the mission's recording id
 discovery_timeout  double   seconds to wait for every UAV (default 120)
 decision_timeout   double   seconds before a silent decider is taken as failed (default 10)
-death_grace        double   seconds a lost liveliness must last before the UAV is failed (0.1)
+death_grace        double   seconds a lost liveliness must last before the UAV is failed (0.45)
 status             bool     print ``HETUAV_STATUS {json}`` progress lines on stdout
 log_level          string   debug, info, warning, error (default info)
 ================== ======== ===============================================================

@@ -14,7 +14,7 @@ What it relays, unchanged (the payloads are the same UTF-8 JSON on both sides):
   publisher would otherwise look, on DDS, like the agent it stands for.
 - the simulation clock, from the world's side (``world`` in ``ros2_names`` or not) to the other.
 
-A killed agent is noticed by the far side after the near side's detection (DDS lease 0.85 s + grace;
+A killed agent is noticed by the far side after the near side's detection (DDS lease 0.5 s + grace;
 Zenoh: tens of ms) plus one relay. The bridge decides nothing and reads no message: a
 malformed one is relayed like any other, and the receivers refuse it as they would.
 

@@ -43,20 +43,19 @@ DOMAIN_MIN, DOMAIN_MAX = 101, 199
 
 log = logging.getLogger("hetuav.dds")
 
-LIVELINESS_LEASE_S = 0.85
+LIVELINESS_LEASE_S = 0.5
 """The liveliness lease of every agent's ``/hetuav/alive/<name>`` publisher (``ros2.ALIVE_QOS``).
 rmw_fastrtps asserts AUTOMATIC liveliness every 2/3 of the lease, and Fast DDS sends each
-assertion to every participant of the domain (WLP), so the swarm's background traffic is
-N^2 / (2/3 lease): 7 500 datagrams/s for 50 UAVs at the earlier 0.5 s, which took about a
-quarter of this 2-core machine and pushed the p99 decision latency over 50 ms
-(docs/ROS.md, "Session 6"); 0.85 s sends 41 % fewer."""
-DEATH_GRACE_S = 0.1
+assertion to every participant of the domain (WLP): 50 x 50 / 0.33 s = 7 500 datagrams/s
+for 50 UAVs, about a quarter of this 2-core machine. A longer lease cuts that (0.85 s: p99
+decision latency 52 -> 39 ms on S4 with the policy), but a stalled process is then lost
+sooner after its last assertion: the worst-case stall it survives is lease / 3 + grace
+(0.62 s here, 0.38 s with 0.85 + 0.1), and with 0.85 s two healthy UAVs were failed
+mid-mission in 36 S4 missions, against none in 21 at 0.5 s (docs/ROS.md, "Session 6").
+Kept at 0.5 s."""
+DEATH_GRACE_S = 0.45
 """How long a lost DDS liveliness must last before the world fails the UAV (``death_grace``).
-Lease + grace (0.95 s) bounds the notice of a killed UAV (target <= 1 s) and is also how
-long a starved but healthy process may go without asserting: the same as the earlier 0.5 s
-lease + 0.45 s grace, which asserted 1.7x as often. The grace also absorbs the world's own
-delay between taking the "lost" and the "back" event (0.05 s failed one healthy UAV in 12
-S4 missions at load average 70, session 6)."""
+Lease + grace (0.95 s) bounds the notice of a killed UAV (target <= 1 s)."""
 
 
 def profile_path() -> Path:

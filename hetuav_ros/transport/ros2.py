@@ -19,7 +19,7 @@ on these wheels).
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Callable
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -201,11 +201,36 @@ def init(args: list[str] | None = None, domain_id: int | None = None):
     return context
 
 
+CLEANUP_TIMEOUT_S = 10.0
+"""How long a node's rclpy clean-up may take before the process exits anyway (``run_node_main``)."""
+
+
+def exit_if_stuck(prog: str, timeout_s: float, code: Callable[[], int]):
+    """A started daemon timer that ends this process with ``code()`` after ``timeout_s``
+    unless cancelled: for clean-up steps that can hang. ``rclpy``'s ``EventsExecutor.shutdown``
+    hung once for minutes in a world process whose mission was over and whose outputs were
+    written (2026-12-13, S4, load average 60), and the launcher waited on it."""
+    import os
+    import sys
+    import threading
+
+    def stuck() -> None:
+        sys.stderr.write(f"{prog}: rclpy clean-up still running after {timeout_s:g} s: exiting without it\n")
+        sys.stderr.flush()
+        os._exit(code())
+
+    timer = threading.Timer(timeout_s, stuck)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
 def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: int = 2) -> int:
     """The body of a node's console-script ``main`` (Humble/Jazzy/Kilted alike: no
     ``with rclpy.init()``): init a context, build the node with ``node_factory(context=,
-    executor=)``, run its role on a ``spin_once`` loop, and always clean up. Exit status: the
-    role's, ``usage_exit`` on bad input (one line on stderr), 130 on Ctrl-C / SIGTERM."""
+    executor=)``, run its role on a ``spin_once`` loop, and always clean up (at most
+    ``CLEANUP_TIMEOUT_S``: ``exit_if_stuck``). Exit status: the role's, ``usage_exit`` on bad
+    input (one line on stderr), 130 on Ctrl-C / SIGTERM."""
     import sys
 
     import rclpy
@@ -216,20 +241,26 @@ def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: i
     context = init(args=sys.argv if args is None else args)
     node = None
     executor = None
+    status = [1]  # what the process exits with if the clean-up hangs
     try:
         executor = new_executor(context=context)
         node = node_factory(context=context, executor=executor)
         executor.add_node(node)
-        return node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
+        status[0] = node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
+        return status[0]
     except HetuavError as e:
         sys.stderr.write(f"{prog}: error: {e}\n")
+        status[0] = usage_exit
         return usage_exit
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, SIGTERM (rclpy's handler)
+        status[0] = 130
         return 130
     finally:
+        watchdog = exit_if_stuck(prog, CLEANUP_TIMEOUT_S, lambda: status[0])
         if node is not None:
             node.close()
             node.destroy_node()
         if executor is not None:
             executor.shutdown()
         rclpy.try_shutdown(context=context)
+        watchdog.cancel()
