@@ -123,12 +123,12 @@ def test_a_hung_clean_up_ends_the_process_with_its_status():
     (here a sleep standing for a stuck ``EventsExecutor.shutdown``) ends the process with the
     status it would have had, after the timeout, and says why; a cancelled guard does nothing."""
     hung = ("import time; from hetuav_ros.transport.ros2 import exit_if_stuck; "
-            "exit_if_stuck('probe', 0.5, lambda: 7); time.sleep(60)")
+            "exit_if_stuck('probe', 0.5, 7); time.sleep(60)")
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-c", hung], capture_output=True, text=True, timeout=60)
     assert r.returncode == 7 and time.monotonic() - t0 < 30
     assert "probe: rclpy clean-up still running after 0.5 s: exiting without it" in r.stderr
     fine = ("import time; from hetuav_ros.transport.ros2 import exit_if_stuck; "
-            "t = exit_if_stuck('probe', 0.5, lambda: 7); t.cancel(); time.sleep(1.0); print('done')")
+            "t = exit_if_stuck('probe', 0.5, 7); t.cancel(); time.sleep(1.0); print('done')")
     r = subprocess.run([sys.executable, "-c", fine], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "done"

@@ -4,7 +4,7 @@ Topics: ``/hetuav/broadcast`` and ``/hetuav/world`` carry ``std_msgs/String`` ho
 codec's JSON (one schema per message type in ``msg_schemas/``); ``/clock``
 (``rosgraph_msgs/Clock``) carries the simulation time, which nodes follow with
 ``use_sim_time``. Liveliness: every agent owns ``/hetuav/alive/<name>`` (a publisher that
-never publishes) with liveliness AUTOMATIC and a lease of ``LEASE_S``; watchers subscribe
+never publishes) with liveliness AUTOMATIC and a lease of ``dds.LIVELINESS_LEASE_S``; watchers subscribe
 with the same lease and are told when the publisher's liveliness is lost, which Fast DDS
 notices within the lease after a process is killed. One topic per agent, because a
 liveliness event on a shared topic does not say whose publisher died.
@@ -19,7 +19,7 @@ on these wheels).
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -36,14 +36,12 @@ from .base import OnAlive, OnMessage, Transport, matching
 from .dds import LIVELINESS_LEASE_S
 
 TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world"}
-LEASE_S = LIVELINESS_LEASE_S
-"""Liveliness lease (s): a killed node is noticed after at most about this long (``dds.LIVELINESS_LEASE_S``)."""
 
 MESSAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 ALIVE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE, liveliness=LivelinessPolicy.AUTOMATIC,
-                       liveliness_lease_duration=Duration(seconds=LEASE_S))
+                       liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE_S))
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -205,8 +203,8 @@ CLEANUP_TIMEOUT_S = 10.0
 """How long a node's rclpy clean-up may take before the process exits anyway (``run_node_main``)."""
 
 
-def exit_if_stuck(prog: str, timeout_s: float, code: Callable[[], int]):
-    """A started daemon timer that ends this process with ``code()`` after ``timeout_s``
+def exit_if_stuck(prog: str, timeout_s: float, code: int):
+    """A started daemon timer that ends this process with exit status ``code`` after ``timeout_s``
     unless cancelled: for clean-up steps that can hang. ``rclpy``'s ``EventsExecutor.shutdown``
     hung once for minutes in a world process whose mission was over and whose outputs were
     written (2026-12-13, S4, load average 60), and the launcher waited on it."""
@@ -217,7 +215,7 @@ def exit_if_stuck(prog: str, timeout_s: float, code: Callable[[], int]):
     def stuck() -> None:
         sys.stderr.write(f"{prog}: rclpy clean-up still running after {timeout_s:g} s: exiting without it\n")
         sys.stderr.flush()
-        os._exit(code())
+        os._exit(code)
 
     timer = threading.Timer(timeout_s, stuck)
     timer.daemon = True
@@ -241,22 +239,22 @@ def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: i
     context = init(args=sys.argv if args is None else args)
     node = None
     executor = None
-    status = [1]  # what the process exits with if the clean-up hangs
+    status = 1  # what the process exits with if the clean-up hangs
     try:
         executor = new_executor(context=context)
         node = node_factory(context=context, executor=executor)
         executor.add_node(node)
-        status[0] = node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
-        return status[0]
+        status = node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
+        return status
     except HetuavError as e:
         sys.stderr.write(f"{prog}: error: {e}\n")
-        status[0] = usage_exit
-        return usage_exit
+        status = usage_exit
+        return status
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, SIGTERM (rclpy's handler)
-        status[0] = 130
-        return 130
+        status = 130
+        return status
     finally:
-        watchdog = exit_if_stuck(prog, CLEANUP_TIMEOUT_S, lambda: status[0])
+        watchdog = exit_if_stuck(prog, CLEANUP_TIMEOUT_S, status)
         if node is not None:
             node.close()
             node.destroy_node()
