@@ -178,3 +178,22 @@ def test_fuzz_3000_messages_never_raise_anything_but_a_refusal():
     assert sum(stats.rejected.values()) > 4000
     assert len(stats.rejected) >= 4  # several kinds of refusal were exercised
     assert accepted < 3000
+
+
+def test_a_to_holding_a_digit_run_past_ints_conversion_limit_is_refused():
+    # int() refuses more than 4300 digits with ValueError: the codec must refuse it itself
+    for digits in (7, 4301, 6000):
+        assert reason(codec.decode_world, codec.encode(world(to=f"|1|{'7' * digits}|"))) == "unknown_uav", digits
+    assert reason(codec.decode_world, codec.encode(world(to="|0000001|"))) == "unknown_uav"  # 7 digits: no id
+    assert codec.decode_world(codec.encode(world(to="|000001|"))).to == "|000001|"
+
+
+def test_hypothesis_fuzz_of_both_kinds_and_the_address_only_refuses():
+    """A few hundred generated payloads (hetuav_ros.bench.fuzz; scripts/fuzz_codec.py runs 10 000+)."""
+    from hetuav_ros.bench.fuzz import run_fuzz
+
+    res = run_fuzz(400, seed=1)
+    assert res.unexpected == []
+    assert res.cases == 400 and sum(res.refused.values()) + sum(res.accepted.values()) == 800
+    assert {"malformed", "unknown_version", "too_large", "unknown_uav"} <= set(res.refused)
+    assert res.accepted["UavBroadcast"] and res.accepted["WorldState"]

@@ -233,6 +233,30 @@ def test_fuzz_1000s_of_bad_messages_change_nothing():
     assert {"malformed", "unknown_version", "foreign_run", "duplicate", "reordered", "unknown_uav"} <= reasons
 
 
+def test_a_world_state_addressed_past_ints_conversion_limit_is_refused_and_the_mission_goes_on():
+    """A world state whose ``to`` holds a digit run int() refuses (> 4300 digits) once crashed
+    the UAV agent (ValueError); now each copy is a counted refusal and nothing else changes."""
+    inst = generate_scenario("S1", 4)
+    ref = run_episode(inst, get_planner("greedy"), seed=4)
+    bus = InProcessBus()
+    sent = {"bad": 0}
+
+    def intercept(topic: str, payload: bytes) -> list[bytes]:
+        if topic != TOPIC_WORLD:
+            return [payload]
+        obj = json.loads(payload)
+        obj["to"] = "|0|1|2|3|" + "7" * 5000 + "|"  # delivered to UAVs 0..3 by the content filter
+        sent["bad"] += 1
+        return [json.dumps(obj, separators=(",", ":")).encode(), payload]
+
+    bus.intercept = intercept
+    res = run_mission(inst, bus=bus, planner="greedy", seed=4)
+    assert res.outcome == "success"
+    assert without_planner(res.schedule) == without_planner(ref)
+    assert sent["bad"] > 10
+    assert all(res.uavs[u].msgs.rejected.get("unknown_uav", 0) >= 1 for u in range(4))
+
+
 def test_world_state_names_no_intentions():
     """The world publishes what sensors see; pre-locks and targets come only from UAVs."""
     from hetuav_ros.core.messages import WorldState

@@ -115,6 +115,7 @@ class Rejection(msgspec.Struct, forbid_unknown_fields=True):
 
 
 ADDRESS_ALL = "*"
+_ID_DIGITS = len(str(MAX_ID))
 _ADDRESS_PATTERN = r"^(\*|\|([0-9]+\|)*)$"
 
 
@@ -250,9 +251,11 @@ class Codec:
         msg = self._parse(data, _world_decoder, WORLD_SCHEMA)
         self._check_run(msg.run)
         if msg.to != ADDRESS_ALL:
-            for u in addressees(msg.to, MAX_ID + 1):
-                if not 0 <= u < self.n:
-                    raise MessageRejected("unknown_uav", f"to: uav = {u}: this mission has UAVs 0..{self.n - 1}")
+            for x in msg.to.strip("|").split("|"):
+                # the length first: int() refuses digit runs past Python's conversion limit
+                if x and (len(x) > _ID_DIGITS or not 0 <= int(x) < self.n):
+                    raise MessageRejected("unknown_uav", f"to: uav = {x[:20]}{'...' if len(x) > 20 else ''}: "
+                                                         f"this mission has UAVs 0..{self.n - 1}")
         _finite_time("t", msg.t)
         _finite("t_hist", msg.t_hist)
         if msg.phase == "discovery":
