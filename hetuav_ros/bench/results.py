@@ -21,6 +21,7 @@ from typing import Any, Iterable
 
 from ..core.atomic import write_text_atomic
 from ..core.errors import InputError
+from ..core.files import open_text, read_text
 from ..core.metrics import METRIC_KEYS
 
 KEY_COLUMNS: tuple[str, ...] = ("scenario", "instance", "planner", "seed", "failure_prob", "param_variation",
@@ -106,9 +107,9 @@ def read_results(path: str | os.PathLike, source: str | None = None) -> list[dic
     p = Path(path)
     source = source or str(p)
     try:
-        text = p.read_text()
-    except OSError as e:
-        raise InputError("results", str(p), f"cannot read: {e.strerror}", source) from None
+        text = read_text(p, "results", field="results")
+    except InputError as e:
+        raise InputError("results", str(p), e.reason, source) from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # the run being written when the sweep was killed
     reader = csv.DictReader(io.StringIO(text))
@@ -152,9 +153,9 @@ class Journal:
 
 def header_of(path: str | os.PathLike) -> list[str] | None:
     try:
-        with open(path, newline="") as f:
+        with open_text(path, "results") as f:
             return next(csv.reader(f), None)
-    except OSError:
+    except (OSError, InputError, UnicodeDecodeError):
         return None
 
 

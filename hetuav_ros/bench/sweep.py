@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from ..core.files import read_text
 from ..core.testsets import testset_name
 from .results import (COLUMNS, KEY_COLUMNS, Journal, cell, header_of, options_cell, read_results, row_key, text_row,
                       write_results)
@@ -179,7 +180,7 @@ def load_journal(out_dir: Path, retry_errors: bool) -> list[dict[str, str]]:
         return []
     rows = read_results(path)
     keep = [r for r in rows if not (retry_errors and r.get("error"))]
-    text = path.read_text()
+    text = read_text(path, "results")
     if header_of(path) != list(COLUMNS) or not text.endswith("\n") or len(keep) != len(rows):
         write_results(path, keep)
     return keep

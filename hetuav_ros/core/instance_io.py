@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError, InstanceError
+from .files import read_json
 from .model import DEFAULT_SPEED, DEFAULT_T_LIMIT, Instance, Task, UavType
 from .schedule import write_atomic
 
@@ -138,19 +139,8 @@ def _json_safe(x: Any, path: str) -> Any:
 # ---- reading ------------------------------------------------------------------------------
 def load_instance(path: str | os.PathLike) -> Instance:
     """Read and check an instance file. Any problem: ``InstanceError`` naming the file."""
-    p = Path(path)
-    src = str(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as e:
-        raise InstanceError("$", e.object[max(0, e.start - 10): e.start + 10], f"not UTF-8 text: {e.reason}", src) from None
-    except OSError as e:
-        raise InstanceError("$", src, f"cannot read: {e.strerror or e}", src) from None
-    try:
-        d = json.loads(text, object_pairs_hook=_Object, parse_constant=_NonFinite)
-    except json.JSONDecodeError as e:
-        raise InstanceError(f"line {e.lineno} column {e.colno}", text[max(0, e.pos - 10): e.pos + 10],
-                            f"not JSON: {e.msg}", src) from None
+    src = str(Path(path))
+    d = read_json(src, "instance", error=InstanceError, object_pairs_hook=_Object, parse_constant=_NonFinite)
     _check_json_values(d, "$" if not isinstance(d, dict) else "", src)
     return instance_from_dict(d, src)
 

@@ -28,6 +28,7 @@ from typing import Any
 
 from .atomic import write_text_atomic
 from .errors import ScheduleError
+from .files import read_json
 
 SCHEDULE_FORMAT = "hetuav.schedule"
 SCHEDULE_VERSION = 1
@@ -178,15 +179,7 @@ def _check_against_schema(d: dict[str, Any], source: str) -> None:
 
 def load_schedule(path: str | os.PathLike) -> Schedule:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise ScheduleError("$", str(p), f"cannot read: {e.strerror}", str(p)) from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ScheduleError(f"line {e.lineno} column {e.colno}", text[max(0, e.pos - 10): e.pos + 10], f"not JSON: {e.msg}", str(p)) from None
-    return Schedule.from_dict(d, str(p))
+    return Schedule.from_dict(read_json(p, "schedule", error=ScheduleError), str(p))
 
 
 def _clean(x: Any) -> Any:

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..core.atomic import replacing
 from ..core.errors import InputError
+from ..core.files import open_regular
 from .spec import ModelConfig, param_shapes
 
 FORMAT = "hetuav-policy"
@@ -101,10 +102,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     def bad(fld: str, value: Any, reason: str) -> InputError:
         return InputError(fld, value, reason, src)
 
-    if not path.is_file():
-        raise bad("policy file", str(path), "no such file" if not path.exists() else "not a regular file")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open_regular(path, "policy", field="policy file") as f, np.load(f, allow_pickle=False) as z:
             members = set(z.files)
             if "__meta__" not in members:
                 raise bad("__meta__", None, f"not a {FORMAT} file (no metadata record)")

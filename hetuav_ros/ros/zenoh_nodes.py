@@ -33,10 +33,10 @@ import json
 import signal
 import sys
 import threading
-from pathlib import Path
 from typing import Any
 
 from ..core.errors import HetuavError, InputError
+from ..core.files import loads_json, read_text
 from .roles import EXIT_USAGE, UAV_PARAMETERS, WORLD_PARAMETERS, UavRole, WorldRole
 
 ZENOH_PARAMETERS: dict[str, Any] = {"zenoh_mode": "peer", "zenoh_listen": "", "zenoh_connect": ""}
@@ -52,18 +52,20 @@ def _scalar(text: str) -> Any:
 
 
 def _read_params_file(path: str) -> dict[str, Any]:
+    text = read_text(path, "config", field="--params-file")
     try:
-        text = Path(path).read_text()
-    except OSError as e:
-        raise InputError("--params-file", path, f"cannot read it: {e.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError:
+        data = loads_json(text, path)
+    except InputError as e:
+        if not e.field.startswith("line "):  # JSON, but nested too deep
+            raise InputError("--params-file", path, e.reason) from None
         try:
             import yaml
         except ImportError:
             raise InputError("--params-file", path, "not JSON (YAML needs PyYAML, not installed)") from None
-        data = yaml.safe_load(text)
+        try:
+            data = yaml.safe_load(text)
+        except (yaml.YAMLError, RecursionError) as e:
+            raise InputError("--params-file", path, f"neither JSON nor YAML: {type(e).__name__}") from None
     if not isinstance(data, dict):
         raise InputError("--params-file", path, 'expected {"/**": {"ros__parameters": {...}}}')
     params: dict[str, Any] = {}

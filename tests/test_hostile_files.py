@@ -1,0 +1,154 @@
+"""Hostile files: every reader goes through the bounded reader (hetuav_ros/core/files.py).
+
+A FIFO never hangs a command, a device never grows without limit, an oversized file and
+JSON nested 10^5 deep are refused with one line naming the file and the reason (exit 2).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from hetuav_ros import cli
+from hetuav_ros.cli import main
+from hetuav_ros.core import files
+from hetuav_ros.core.errors import InputError
+
+LAUNCH = Path(__file__).resolve().parents[1] / "scripts" / "launch_swarm.py"
+
+
+@pytest.fixture(autouse=True)
+def plain_tables(monkeypatch):
+    monkeypatch.setattr(cli, "USE_RICH", False)
+
+
+@pytest.fixture
+def instance_file(tmp_path) -> Path:
+    path = tmp_path / "inst.json"
+    assert main(["gen", "--scenario", "S1", "--seed", "7", "-o", str(path)]) == 0
+    return path
+
+
+@pytest.fixture
+def fifo(tmp_path):
+    path = tmp_path / "pipe.json"
+    os.mkfifo(path)
+    yield path
+    try:  # release a reader that blocked on it (the old code): open a writer without blocking
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+    except OSError:
+        pass
+
+
+def within(seconds: float, fn, *args):
+    """``fn(*args)`` in a thread; fails the test (not hangs it) if it takes longer."""
+    out: dict = {}
+
+    def go():
+        try:
+            out["value"] = fn(*args)
+        except BaseException as e:  # noqa: BLE001
+            out["error"] = e
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(seconds)
+    assert not t.is_alive(), f"{getattr(fn, '__name__', fn)} still running after {seconds} s"
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
+def one_line_exit_2(capsys, argv) -> str:
+    capsys.readouterr()
+    assert within(30, main, argv) == 2
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hetuav: error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_a_fifo_as_instance_or_schedule_is_refused_at_once(capsys, fifo, instance_file):
+    line = one_line_exit_2(capsys, ["simulate", str(fifo)])
+    assert str(fifo) in line and "FIFO" in line and "not a regular file" in line
+    line = one_line_exit_2(capsys, ["validate", str(instance_file), str(fifo)])
+    assert str(fifo) in line and "FIFO" in line
+
+
+def test_a_device_as_instance_is_refused_without_reading_it(capsys):
+    line = one_line_exit_2(capsys, ["show", "/dev/zero"])
+    assert "/dev/zero" in line and "character device" in line
+
+
+def test_a_folder_as_instance_is_refused(capsys, tmp_path):
+    line = one_line_exit_2(capsys, ["simulate", str(tmp_path)])
+    assert str(tmp_path) in line and "folder" in line
+
+
+def test_an_oversized_instance_is_refused_before_it_is_read(capsys, tmp_path):
+    big = tmp_path / "big.json"
+    with open(big, "wb") as f:
+        f.truncate(files.MAX_BYTES["instance"] + 1)  # sparse: costs no disk
+    line = one_line_exit_2(capsys, ["simulate", str(big)])
+    assert "big.json" in line and "larger than the 64 MiB" in line
+
+
+@pytest.mark.parametrize("depth", [500, 100_000])
+def test_deeply_nested_json_is_one_line(capsys, tmp_path, instance_file, depth):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * depth + "]" * depth)
+    line = one_line_exit_2(capsys, ["simulate", str(deep)])
+    assert "deep.json" in line and f"nested deeper than {files.MAX_JSON_DEPTH}" in line
+    line = one_line_exit_2(capsys, ["validate", str(instance_file), str(deep)])
+    assert "deep.json" in line and "nested deeper" in line
+
+
+def test_launch_swarm_refuses_a_deeply_nested_instance_with_one_line(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000)
+    r = subprocess.run([sys.executable, str(LAUNCH), str(deep), "-o", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "deep.json" in lines[0] and "nested deeper" in lines[0], r.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_symlink_to_an_instance_is_followed(capsys, tmp_path, instance_file):
+    link = tmp_path / "link.json"
+    link.symlink_to(instance_file)
+    assert main(["show", str(link)]) == 0
+
+
+def test_policy_and_params_files_go_through_the_reader(fifo):
+    from hetuav_ros.policy.checkpoint import load_checkpoint
+    from hetuav_ros.ros.zenoh_nodes import _read_params_file
+
+    with pytest.raises(InputError, match="FIFO"):
+        within(10, load_checkpoint, fifo)
+    with pytest.raises(InputError, match="character device"):
+        within(10, load_checkpoint, "/dev/zero")
+    with pytest.raises(InputError, match="FIFO"):
+        within(10, _read_params_file, str(fifo))
+
+
+def test_a_results_csv_that_is_a_fifo_is_refused(fifo):
+    from hetuav_ros.bench.results import read_results
+
+    with pytest.raises(InputError, match="FIFO"):
+        within(10, read_results, fifo)
+
+
+def test_the_reader_reads_at_most_the_cap(tmp_path, monkeypatch):
+    p = tmp_path / "x.json"
+    p.write_text("[1, 2, 3]")
+    assert files.read_json(p, "instance") == [1, 2, 3]
+    monkeypatch.setitem(files.MAX_BYTES, "instance", 4)
+    with pytest.raises(InputError, match="larger than"):
+        files.read_json(p, "instance")
+    assert files.json_depth([[1], {"a": [[]]}]) == 4 and files.json_depth(3) == 0
