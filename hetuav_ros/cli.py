@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 from . import __version__
 from .core.atomic import file_mode
-from .core.errors import HetuavError, InputError
+from .core.errors import HetuavError, InputError, printable
 from .planners.base import option_value
 
 PROG = "hetuav"
@@ -400,9 +400,9 @@ def _computed_metrics(instance, schedule) -> dict[str, Any]:
 def _print_instance(instance, schedule) -> None:
     meta = instance.meta or {}
     origin = ", ".join(f"{k} {meta[k]}" for k in ("scenario", "seed", "generator") if meta.get(k) is not None)
-    print(f"instance {instance.name or '(unnamed)'}: n={instance.n} UAVs, m={instance.m} types, "
+    print(f"instance {printable(instance.name or '(unnamed)')}: n={instance.n} UAVs, m={instance.m} types, "
           f"p={instance.p} tasks, d={instance.d} skills, dim={instance.dim}, t_limit={format_number(instance.t_limit)}"
-          + (f" ({origin})" if origin else ""))
+          + (f" ({printable(origin)})" if origin else ""))
     rows = []
     first = 0
     for i, t in enumerate(instance.uav_types):
@@ -434,7 +434,8 @@ def _print_run_header(instance, schedule) -> None:
     outcome = schedule.outcome or {}
     flags = [k for k in ("timeout", "deadlock") if outcome.get(k)]
     solve = planner.get("solve_time")
-    print(f"schedule of {schedule.instance_name or instance.name or '(unnamed)'}: planner {planner.get('name', '?')}"
+    print(f"schedule of {printable(schedule.instance_name or instance.name or '(unnamed)')}: "
+          f"planner {printable(planner.get('name', '?'))}"
           f" (seed {planner.get('seed', '?')}"
           + (f", solve time {solve:.3f} s" if isinstance(solve, (int, float)) else "") + ")"
           + f", CCT {'on' if (schedule.sim or {}).get('cct', True) else 'off'}"
@@ -655,7 +656,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
+    return printable(" ".join(str(text).split()), limit=2000)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -6,6 +6,7 @@ JSON nested 10^5 deep are refused with one line naming the file and the reason (
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -152,3 +153,57 @@ def test_the_reader_reads_at_most_the_cap(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="larger than"):
         files.read_json(p, "instance")
     assert files.json_depth([[1], {"a": [[]]}]) == 4 and files.json_depth(3) == 0
+
+
+# ---- physical sanity limits, checked when the instance is loaded ---------------------------
+def _doc(**change):
+    doc = {"format": "hetuav.instance", "version": 1,
+           "uav_types": [{"skills": [1, 0], "base": [0.1, 0.2], "count": 2},
+                         {"skills": [0, 1], "base": [0.1, 0.2], "count": 2}],
+           "tasks": [{"position": [0.5, 0.5], "requirement": [1, 1], "duration": 2.0}]}
+    for path, value in change.items():
+        where, key = path.rsplit("__", 1) if "__" in path else ("", path)
+        obj = doc
+        for part in where.split("__") if where else []:
+            obj = obj[part] if not part.isdigit() else obj[int(part)]
+        obj[key] = value
+    return doc
+
+
+@pytest.mark.parametrize("change,field,shown", [
+    ({"uav_types__0__count": 10 ** 9}, "uav_types[0].count", "at most 10000"),
+    ({"uav_types__0__speed": 1e308}, "uav_types[0].speed", "speed must be in [0.0001, 10000]"),
+    ({"uav_types__0__speed": 1e-300}, "uav_types[0].speed", "speed must be in [0.0001, 10000]"),
+    ({"tasks__0__duration": 1e300}, "tasks[0].duration", "duration must be in [1e-06, 1e+06]"),
+    ({"tasks__0__duration": 1e-300}, "tasks[0].duration", "duration must be in"),
+    ({"t_limit": 1e300}, "t_limit", "at most 1e+07"),
+    ({"name": "x" * 700_000}, "name", "700000 characters: at most 256"),
+])
+def test_values_the_simulator_cannot_run_are_refused_at_load(capsys, tmp_path, change, field, shown):
+    import jsonschema
+
+    doc = _doc(**change)
+    path = tmp_path / "inst.json"
+    path.write_text(json.dumps(doc))
+    line = one_line_exit_2(capsys, ["simulate", str(path)])
+    assert "inst.json" in line and f"{field} = " in line and shown in line, line
+    assert len(line) < 400
+    schema = json.loads((Path(__file__).resolve().parents[1] / "msg_schemas" / "instance.schema.json").read_text())
+    with pytest.raises(jsonschema.ValidationError):  # the schema states the same limits
+        jsonschema.validate(doc, schema)
+    jsonschema.validate(_doc(), schema)
+
+
+def test_control_characters_in_names_are_escaped_when_printed(capsys, tmp_path):
+    path = tmp_path / "inst.json"
+    path.write_text(json.dumps(_doc(name="a\x1b[31mred\x07\nline")))
+    capsys.readouterr()
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\x07" not in out
+    assert "a\\x1b[31mred\\x07\\nline" in out
+    sched = tmp_path / "s.json"
+    assert main(["simulate", str(path), "-o", str(sched)]) == 0
+    capsys.readouterr()
+    assert main(["show", str(path), str(sched)]) == 0
+    assert "\x1b" not in capsys.readouterr().out

@@ -3,6 +3,13 @@
 from __future__ import annotations
 
 
+def printable(text: object, limit: int = 200) -> str:
+    """Text read from a file or a message, safe to print: control characters escaped
+    (``\\x1b``, ``\\n``), at most ``limit`` characters (``...`` marks a cut)."""
+    s = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))
+    return s if len(s) <= limit else s[:limit - 3] + "..."
+
+
 class HetuavError(Exception):
     """Base class for every error the project raises on purpose."""
 

@@ -29,6 +29,19 @@ DEFAULT_SPEED = 0.2
 DEFAULT_T_LIMIT = 100.0
 """Episode time limit T_limit (paper section 4.1.3): an unfinished episode is a failure."""
 
+# Physical sanity limits (msg_schemas/instance.schema.json states them too): what the
+# simulator and the planners can run. A value outside is refused when the instance is built.
+MAX_UAVS = 10_000
+"""Most UAVs an instance may have (sum of the types' counts; the scenarios have 5..50)."""
+MAX_TASKS = 10_000
+MAX_SKILLS = 64
+SPEED_RANGE = (1e-4, 1e4)
+"""Area units per time unit: a UAV crosses the unit square in 1.4e4 .. 1.4e-4 time units."""
+DURATION_RANGE = (1e-6, 1e6)
+MAX_T_LIMIT = 1e7
+MAX_NAME = 256
+"""Characters of an instance's name."""
+
 ACTION_BASE = 0
 """Action 0: return to base. Action k >= 1: go to task k-1."""
 
@@ -78,6 +91,8 @@ class Instance:
         object.__setattr__(self, "tasks", tuple(_as_tuples(t) for t in self.tasks))
         if not isinstance(self.name, str):
             raise InstanceError("name", self.name, "must be a string")
+        if len(self.name) > MAX_NAME:
+            raise InstanceError("name", self.name, f"{len(self.name)} characters: at most {MAX_NAME}")
         check_instance(self)
 
     # ---- sizes -------------------------------------------------------------------
@@ -180,6 +195,11 @@ def check_instance(inst: Instance) -> None:
     dim = len(inst.uav_types[0].base)
     if d == 0:
         raise InstanceError("uav_types[0].skills", [], "at least one skill is needed")
+    if d > MAX_SKILLS:
+        raise InstanceError("uav_types[0].skills", f"{d} entries", f"at most {MAX_SKILLS} skills")
+    if len(inst.tasks) > MAX_TASKS:
+        raise InstanceError("tasks", f"{len(inst.tasks)} tasks", f"at most {MAX_TASKS} tasks")
+    n = 0
     if dim not in (2, 3):
         raise InstanceError("uav_types[0].base", list(inst.uav_types[0].base), "positions must have 2 or 3 coordinates")
     seen: dict[tuple[int, ...], int] = {}
@@ -197,8 +217,13 @@ def check_instance(inst: Instance) -> None:
         _check_position(f"{f}.base", t.base, dim)
         if not _finite(t.speed) or t.speed <= 0:
             raise InstanceError(f"{f}.speed", t.speed, "speed must be a finite number > 0")
+        if not SPEED_RANGE[0] <= t.speed <= SPEED_RANGE[1]:
+            raise InstanceError(f"{f}.speed", t.speed, f"speed must be in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}]")
         if not _is_int(t.count) or t.count < 1:
             raise InstanceError(f"{f}.count", t.count, "count must be an integer >= 1")
+        n += int(t.count)
+        if n > MAX_UAVS:
+            raise InstanceError(f"{f}.count", t.count, f"the fleet would have {n} UAVs: at most {MAX_UAVS}")
     if len(inst.tasks) == 0:
         raise InstanceError("tasks", [], "at least one task is needed")
     fleet = np.zeros(d, dtype=np.int64)
@@ -216,10 +241,15 @@ def check_instance(inst: Instance) -> None:
             raise InstanceError(f"{f}.requirement", list(r), "requirement must be non-zero")
         if not _finite(t.duration) or t.duration <= 0:
             raise InstanceError(f"{f}.duration", t.duration, "duration must be a finite number > 0")
+        if not DURATION_RANGE[0] <= t.duration <= DURATION_RANGE[1]:
+            raise InstanceError(f"{f}.duration", t.duration,
+                                f"duration must be in [{DURATION_RANGE[0]:g}, {DURATION_RANGE[1]:g}]")
         if np.any(np.asarray(r) > fleet):
             raise InstanceError(f"{f}.requirement", list(r), f"the whole fleet supplies only {fleet.tolist()}: not coverable")
     if not _finite(inst.t_limit) or inst.t_limit <= 0:
         raise InstanceError("t_limit", inst.t_limit, "t_limit must be a finite number > 0")
+    if inst.t_limit > MAX_T_LIMIT:
+        raise InstanceError("t_limit", inst.t_limit, f"t_limit must be at most {MAX_T_LIMIT:g}")
 
 
 def _check_position(field_name: str, pos: Sequence[float], dim: int) -> None:
