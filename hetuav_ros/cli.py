@@ -26,7 +26,6 @@ from typing import Any, Sequence
 from . import __version__
 from .core.atomic import file_mode
 from .core.errors import HetuavError, InputError, printable
-from .planners.base import option_value
 
 PROG = "hetuav"
 
@@ -122,6 +121,9 @@ the validator, print its metrics, and optionally write the schedule and a Gantt 
 
 The instance is a file, or generated from --scenario and --instance-seed (default: --seed).
 --seed seeds the episode: perturbation draws and the planner's own randomness.
+--planner takes a planner spec, NAME[:KEY=VALUE,...]: options are the planner's constructor
+arguments, values JSON or a bare string; a wrapper prefixes a spec (online:ga:n_gen=10), and
+its own options follow its name (online:cache=DIR:ga). Syntax: hetuav_ros/planners/spec.py.
 An invalid schedule (a planner or simulator bug) is listed and exits 1; nothing is written.
 Metric definitions: docs/METRICS.md (or `hetuav simulate --help-metrics`)."""
 
@@ -129,6 +131,8 @@ SIMULATE_EXAMPLES = """\
 examples:
   hetuav simulate --scenario S2 --seed 0 --planner greedy
   hetuav simulate inst.json --planner random --seed 3 -o schedule.json --gantt gantt.png
+  hetuav simulate --scenario S2 --planner policy:strategy=sample,n_samples=10
+  hetuav simulate --scenario S2 --planner online:ga:n_gen=10,pop_size=50  # GA's plan under online rules
   hetuav simulate data/testsets/S1/S1-000.json --failure-prob 0.2 --param-variation 0.1 --json
   hetuav simulate inst.json --no-cct       # the "w/o CCT" ablation"""
 
@@ -158,35 +162,14 @@ def perturbation_from_args(args: argparse.Namespace):
         raise InputError(option, e.value, e.reason) from None
 
 
-def _planner_options(pairs: list[str] | None) -> dict[str, Any]:
-    """``--planner-opt KEY=VALUE`` pairs; VALUE is JSON (``n_samples=10``, ``path="p.npz"``) or a bare string."""
-    options: dict[str, Any] = {}
-    for pair in pairs or []:
-        key, sep, raw = pair.partition("=")
-        if not sep or not key.isidentifier():
-            raise CliError(f"--planner-opt = {pair!r}: expected KEY=VALUE, e.g. n_samples=10")
-        options[key] = option_value(raw)
-    return options
+def _planner(spec: str):
+    from .planners import planner_from_spec
 
-
-def _planner(name: str, strategy: str | None, options: dict[str, Any] | None = None):
-    from .planners import get_planner
-
-    options = dict(options or {})
-    if strategy is not None:
-        options["strategy"] = strategy
     try:
-        return get_planner(name, **options)
+        return planner_from_spec(spec)
     except ImportError as e:  # a planner whose optional dependency (torch, ortools...) is missing
-        raise InputError("--planner", name, f"needs {e.name or e}, which is not installed "
+        raise InputError("--planner", spec, f"needs {e.name or e}, which is not installed "
                          "(see requirements/ and scripts/setup_env.sh)") from None
-    except (InputError, TypeError) as e:
-        if strategy is None or isinstance(e, InputError) and e.field == "planner":
-            raise
-        reason = e.reason if isinstance(e, InputError) else str(e)
-        if "unexpected keyword argument" in reason:
-            reason = "this planner takes no strategy option"
-        raise InputError("--strategy", strategy, f"planner {name!r}: {reason}") from None
 
 
 def _instance_from_args(args: argparse.Namespace):
@@ -213,7 +196,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         return _print_metric_definitions()
     if args.seed < 0:
         raise CliError(f"--seed = {args.seed}: must be an integer >= 0")
-    _check_outputs(args.output, args.gantt)
+    _check_outputs(args.output, args.gantt, inputs=[args.instance], record=args.record)
     if args.record is not None:
         import importlib.util
         if importlib.util.find_spec("rerun") is None:
@@ -223,7 +206,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     instance = _instance_from_args(args)
     perturbation = perturbation_from_args(args)
     config = SimConfig(cct=not args.no_cct)
-    planner = _planner(args.planner, args.strategy, _planner_options(args.planner_opt))
+    planner = _planner(args.planner)
 
     try:
         schedule = run_episode(instance, planner, seed=args.seed, config=config, perturbation=perturbation)
@@ -264,11 +247,16 @@ def cmd_train(args: argparse.Namespace) -> int:
         return e.code if isinstance(e.code, int) else EXIT_USAGE
 
 
-def _check_outputs(schedule_path: str | None, gantt_path: str | None) -> None:
-    """Refuse output paths that cannot work, before any time is spent."""
-    for option, p in (("-o", schedule_path), ("--gantt", gantt_path)):
+def _check_outputs(schedule_path: str | None, gantt_path: str | None, inputs=(), record: str | None = None) -> None:
+    """Refuse output paths that cannot work, before any time is spent: a folder, an existing
+    FIFO, device or socket, or one of the command's ``inputs`` (``core.atomic.check_output``)."""
+    from .core.atomic import check_output
+
+    for option, p in (("-o", schedule_path), ("--gantt", gantt_path), ("--record", record)):
         if p is not None and Path(p).is_dir():
             raise CliError(f"{option} = {p!r}: is a directory; give a file name")
+        if p is not None:
+            check_output(p, option, inputs)
     if schedule_path and gantt_path and Path(schedule_path).resolve() == Path(gantt_path).resolve():
         raise CliError(f"-o and --gantt name the same file {schedule_path!r}")
 
@@ -365,7 +353,7 @@ def cmd_show(args: argparse.Namespace) -> int:
         raise CliError("--gantt needs a SCHEDULE to draw")
     if args.segments and args.schedule is None:
         raise CliError("--segments needs a SCHEDULE")
-    _check_outputs(None, args.gantt)
+    _check_outputs(None, args.gantt, inputs=[args.instance, args.schedule])
     instance = _load_instance(args.instance)
     schedule = _load_schedule(args.schedule) if args.schedule is not None else None
 
@@ -614,10 +602,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("instance", nargs="?", metavar="INSTANCE", help="instance file (or use --scenario)")
     p.add_argument("--scenario", help="generate the instance of this scenario (S1..S4) instead")
     p.add_argument("--instance-seed", type=int, help="seed of the generated instance (default: --seed)")
-    p.add_argument("--planner", default="greedy", help="planner name, see 'hetuav planners' (default greedy)")
-    p.add_argument("--strategy", help="planner option 'strategy' (passed only when given)")
-    p.add_argument("--planner-opt", action="append", metavar="KEY=VALUE",
-                   help="a planner constructor option, VALUE as JSON (repeatable), e.g. n_samples=10")
+    p.add_argument("--planner", default="greedy", metavar="SPEC",
+                   help="planner spec NAME[:KEY=VALUE,...], e.g. policy:strategy=sample,n_samples=5 or "
+                        "online:ga:n_gen=10 (names: 'hetuav planners'; default greedy)")
     p.add_argument("--seed", type=int, default=0, help="episode seed: perturbations, planner randomness (default 0)")
     p.add_argument("--no-cct", action="store_true", help="switch the Cascaded Commitment Timeout off (ablation)")
     add_perturbation_args(p)
@@ -643,7 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("planners", help="list the planner names", formatter_class=_FORMATTER,
-                       description="List the names accepted by 'hetuav simulate --planner', one per line.",
+                       description="List the planner names of a planner spec NAME[:KEY=VALUE,...] (hetuav simulate "
+                       "--planner, hetuav bench --planners), one per line. The wrapper online:NAME "
+                       "follows offline planner NAME's plan under the online rules.",
                        epilog="example:\n  hetuav planners")
     p.set_defaults(func=cmd_planners)
     from .bench.cli import add_bench_parser

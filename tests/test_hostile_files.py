@@ -207,3 +207,56 @@ def test_control_characters_in_names_are_escaped_when_printed(capsys, tmp_path):
     capsys.readouterr()
     assert main(["show", str(path), str(sched)]) == 0
     assert "\x1b" not in capsys.readouterr().out
+
+
+# ---- outputs ----------------------------------------------------------------------------
+@pytest.mark.parametrize("option", ["-o", "--gantt"])
+def test_an_output_that_is_the_commands_input_is_refused(capsys, tmp_path, instance_file, option):
+    before = instance_file.read_bytes()
+    line = one_line_exit_2(capsys, ["simulate", str(instance_file), option, str(instance_file)])
+    assert option in line and "inst.json" in line and "input" in line
+    link = tmp_path / "alias.json"
+    link.symlink_to(instance_file)
+    line = one_line_exit_2(capsys, ["simulate", str(instance_file), option, str(link)])
+    assert "input" in line
+    assert instance_file.read_bytes() == before
+
+
+def test_record_onto_the_input_is_refused(capsys, instance_file):
+    before = instance_file.read_bytes()
+    line = one_line_exit_2(capsys, ["simulate", str(instance_file), "--record", str(instance_file)])
+    assert ("--record" in line and "input" in line) or "rerun-sdk" in line
+    assert instance_file.read_bytes() == before
+
+
+def test_an_output_onto_a_fifo_or_a_device_is_refused(capsys, fifo, instance_file):
+    line = one_line_exit_2(capsys, ["simulate", str(instance_file), "-o", str(fifo)])
+    assert "-o" in line and "FIFO" in line
+    assert fifo.is_fifo()
+    line = one_line_exit_2(capsys, ["simulate", str(instance_file), "-o", "/dev/null"])
+    assert "/dev/null" in line and "character device" in line
+
+
+def test_atomic_writes_keep_the_mode_follow_symlinks_and_refuse_special_files(tmp_path, fifo):
+    from hetuav_ros.core.atomic import write_text_atomic
+
+    p = tmp_path / "secret.json"
+    p.write_text("old")
+    p.chmod(0o600)
+    write_text_atomic(p, "new")
+    assert p.read_text() == "new" and (p.stat().st_mode & 0o777) == 0o600
+    link = tmp_path / "link.json"
+    link.symlink_to(p)
+    write_text_atomic(link, "via link")  # followed: the target is replaced, the link stays
+    assert link.is_symlink() and p.read_text() == "via link" and (p.stat().st_mode & 0o777) == 0o600
+    with pytest.raises(InputError, match="FIFO"):
+        write_text_atomic(fifo, "x")
+    assert fifo.is_fifo()
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["link.json", "pipe.json", "secret.json"]
+
+
+def test_output_folders_keep_working(tmp_path, capsys):
+    out = tmp_path / "instances"
+    assert main(["gen", "--scenario", "S2", "--seed", "1", "--count", "2", "-o", str(out)]) == 0
+    assert len(list(out.iterdir())) == 2
+    assert main(["gen", "--scenario", "S2", "--seed", "1", "--count", "2", "-o", str(out)]) == 0

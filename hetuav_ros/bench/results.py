@@ -1,12 +1,15 @@
-"""``results.csv``: one row per run (scenario, planner, instance, seed, perturbation, CCT,
-planner options), the journal that makes a sweep resumable, and the gap columns.
+"""``results.csv``: one row per run (scenario, planner spec, instance, seed, perturbation,
+CCT), the journal that makes a sweep resumable, and the gap columns.
 
 The file is appended to row by row while a sweep runs, so a sweep that is killed keeps every
 finished run (a half-written last line is dropped on the next read). At the end of a sweep
 it is rewritten once, atomically, sorted and with the gap columns recomputed.
 
 Cells are text: floats as ``repr`` (round-trip exact), booleans ``True``/``False``, None
-as an empty cell; ``planner_options`` and ``planner_info`` are compact JSON.
+as an empty cell; ``planner`` is the canonical planner spec (``ga:n_gen=50``, see
+``planners/spec.py``); ``planner_info`` is compact JSON. A file written when the options
+had a column of their own (``planner`` = ``ga``, ``planner_options`` = ``{"n_gen":50}``)
+reads as the same spec.
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ from ..core.atomic import write_text_atomic
 from ..core.errors import InputError
 from ..core.files import open_text, read_text
 from ..core.metrics import METRIC_KEYS
+from ..planners.spec import format_spec, parse_spec
 
 KEY_COLUMNS: tuple[str, ...] = ("scenario", "instance", "planner", "seed", "failure_prob", "param_variation",
-                                "dynamic_rate", "cct", "planner_options")
+                                "dynamic_rate", "cct")
 """A run's identity: a row with the same key is not run again on resume."""
 
 INFO_COLUMNS: tuple[str, ...] = ("lower_bound", "objective", "replans")
@@ -47,7 +51,10 @@ EXACT_PLANNER = "cpsat"
 
 _BOOL_COLUMNS = {"valid", "cct", "timeout", "deadlock"}
 _INT_COLUMNS = {"seed", "problems", "tasks_done", "tasks_failed", "rollbacks", "decisions", "replans"}
-_STR_COLUMNS = {"scenario", "instance", "planner", "planner_options", "instance_digest", "error",
+LEGACY_OPTIONS_COLUMN = "planner_options"
+"""The planner's options as JSON, in files written before ``planner`` held the whole spec."""
+
+_STR_COLUMNS = {"scenario", "instance", "planner", "instance_digest", "error",
                 "first_problem", "planner_info"}
 
 
@@ -65,10 +72,6 @@ def cell(value: Any) -> str:
     if hasattr(value, "item"):  # numpy scalar
         return cell(value.item())
     return " ".join(str(value).split())
-
-
-def options_cell(options: dict[str, Any]) -> str:
-    return json.dumps(options, sort_keys=True, separators=(",", ":")) if options else ""
 
 
 def typed(column: str, text: str) -> Any:
@@ -119,7 +122,23 @@ def read_results(path: str | os.PathLike, source: str | None = None) -> list[dic
     if missing:
         raise InputError("header", ",".join(reader.fieldnames)[:60], f"not a results CSV: no column {missing[0]!r}",
                          source)
-    return [{k: (v if v is not None else "") for k, v in row.items() if k is not None} for row in reader]
+    rows = [{k: (v if v is not None else "") for k, v in row.items() if k is not None} for row in reader]
+    for row in rows:
+        legacy = row.pop(LEGACY_OPTIONS_COLUMN, "")
+        if legacy:
+            try:
+                row["planner"] = format_spec(parse_spec(row["planner"]).with_innermost_options(json.loads(legacy)))
+            except (ValueError, TypeError) as e:
+                raise InputError(LEGACY_OPTIONS_COLUMN, legacy, f"not planner options: {e}", source) from None
+    return rows
+
+
+def planner_name(row: dict[str, str]) -> str:
+    """The outermost planner name of a row's spec (``cpsat`` for ``cpsat:time_limit=15``)."""
+    try:
+        return parse_spec(row.get("planner", "")).name
+    except InputError:
+        return ""
 
 
 def write_results(path: str | os.PathLike, rows: Iterable[dict[str, Any]]) -> None:
@@ -191,7 +210,7 @@ def compute_gaps(rows: list[dict[str, str]], reference: list[dict[str, str]] = (
         if not nominal(row):
             continue
         inst = (row.get("instance", ""), row.get("instance_digest", ""))
-        if row.get("planner") == EXACT_PLANNER and not row.get("error"):
+        if planner_name(row) == EXACT_PLANNER and not row.get("error"):
             exact.add(inst)
             lb = typed("lower_bound", row.get("lower_bound", ""))
             if isinstance(lb, float) and lb > 0:

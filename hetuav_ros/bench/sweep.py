@@ -29,8 +29,8 @@ from typing import Any, Callable, Sequence
 
 from ..core.files import read_text
 from ..core.testsets import testset_name
-from .results import (COLUMNS, KEY_COLUMNS, Journal, cell, header_of, options_cell, read_results, row_key, text_row,
-                      write_results)
+from ..planners.spec import parse_spec
+from .results import COLUMNS, KEY_COLUMNS, Journal, cell, header_of, read_results, row_key, text_row, write_results
 
 ERRORS_LOG = "errors.log"
 RESULTS_CSV = "results.csv"
@@ -44,13 +44,12 @@ class RunSpec:
     k: int
     """Index of the instance in the scenario's test set."""
     planner: str
+    """The planner spec, canonical (``planners.spec.format_spec``): ``ga:n_gen=50``."""
     seed: int
     """Episode seed: perturbation draws, decision order, the planner's randomness."""
     perturbation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """(failure_prob, param_variation, dynamic_rate)."""
     cct: bool = True
-    options: tuple[tuple[str, Any], ...] = ()
-    """The planner's constructor options, sorted by name."""
     instance_path: str = ""
     out_dir: str = ""
     save_schedule: bool = False
@@ -67,17 +66,18 @@ class RunSpec:
     def key(self) -> tuple[str, ...]:
         f, v, r = self.perturbation
         return (self.scenario, self.instance, self.planner, cell(int(self.seed)), cell(float(f)), cell(float(v)),
-                cell(float(r)), cell(bool(self.cct)), options_cell(dict(self.options)))
+                cell(float(r)), cell(bool(self.cct)))
 
     def schedule_name(self) -> str:
         """``<instance>_seed<seed>.json``; runs with a perturbation, CCT off or planner
         options get a short hash of their key too, so that they never overwrite each other."""
-        tag = "" if self.nominal and self.cct and not self.options else \
+        tag = "" if self.nominal and self.cct and self.planner == parse_spec(self.planner).names else \
             "_" + hashlib.sha1("|".join(self.key()).encode()).hexdigest()[:8]
         return f"{self.instance}_seed{self.seed}{tag}.json"
 
     def schedule_path(self, sub: str = "schedules") -> Path:
-        return Path(self.out_dir) / sub / self.scenario / self.planner / self.schedule_name()
+        """Under ``<sub>/<scenario>/<planner names>/`` (``online:ga`` for ``online:ga:n_gen=5``)."""
+        return Path(self.out_dir) / sub / self.scenario / parse_spec(self.planner).names / self.schedule_name()
 
 
 def key_row(spec: RunSpec) -> dict[str, str]:
@@ -89,7 +89,7 @@ def run_one(spec: RunSpec) -> tuple[dict[str, Any], str | None]:
     from ..core.config import Perturbation, SimConfig
     from ..core.instance_io import instance_digest, load_instance
     from ..core.validate import validate_schedule
-    from ..planners import get_planner, run_episode
+    from ..planners import planner_from_spec, run_episode
     from ..planners.replan import run_episode_replanning
 
     t0 = time.perf_counter()
@@ -97,7 +97,7 @@ def run_one(spec: RunSpec) -> tuple[dict[str, Any], str | None]:
     try:
         instance = load_instance(spec.instance_path)
         row["instance_digest"] = instance_digest(instance)
-        planner = get_planner(spec.planner, **dict(spec.options))
+        planner = planner_from_spec(spec.planner)
         perturbation = Perturbation(*spec.perturbation)
         config = SimConfig(cct=spec.cct)
         if planner.kind == "offline" and perturbation.any:
@@ -218,7 +218,7 @@ def run_sweep(specs: Sequence[RunSpec], out_dir: str | Path, jobs: int = 1, prog
             write(f"bench: ERROR {where}: {text['error']}")
             with open(out / ERRORS_LOG, "a") as f:
                 f.write(f"==== {where} {dict(zip(('failure_prob', 'param_variation', 'dynamic_rate'), spec.perturbation))}"
-                        f" cct={spec.cct} options={dict(spec.options)}\n{tb or text['error']}\n")
+                        f" cct={spec.cct}\n{tb or text['error']}\n")
         elif text["valid"] != "True":
             write(f"bench: INVALID SCHEDULE {where}: {text['problems']} problem(s), first: {text['first_problem']}"
                   f" (saved under {out / 'invalid'})")

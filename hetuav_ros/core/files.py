@@ -43,6 +43,11 @@ _KINDS = {stat.S_IFIFO: "a FIFO (named pipe)", stat.S_IFCHR: "a character device
           stat.S_IFSOCK: "a socket", stat.S_IFDIR: "a folder"}
 
 
+def not_regular(mode: int) -> str:
+    """What a file of this ``st_mode`` is, for a refusal: "a FIFO (named pipe)", "a folder"..."""
+    return _KINDS.get(stat.S_IFMT(mode), "not a regular file")
+
+
 def _refuse(error: type[InputError], path: str, reason: str, field: str) -> InputError:
     return error(field, path, reason, path)
 
@@ -61,8 +66,7 @@ def open_regular(path: str | os.PathLike, kind: str, *, error: type[InputError] 
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            what = _KINDS.get(stat.S_IFMT(st.st_mode), "not a regular file")
-            raise _refuse(error, src, f"{what}, not a regular file: refused", field)
+            raise _refuse(error, src, f"{not_regular(st.st_mode)}, not a regular file: refused", field)
         if st.st_size > cap:
             raise _refuse(error, src, f"{st.st_size} bytes: larger than the {cap // MiB} MiB a {kind} file may have",
                           field)

@@ -95,7 +95,8 @@ class PlanFollower(OnlinePlanner):
 class PlanTeacher(OnlinePlanner):
     """An offline planner's plan followed under the ONLINE rules (CCT on, online legality):
     the imitation teacher of the policy (``TrainConfig.bc_teacher``), and a way to see how
-    much of a plan's quality survives decentralised execution.
+    much of a plan's quality survives decentralised execution. The planner spec
+    ``online:NAME`` (``online:cache=DIR:NAME`` with a plan cache) builds one (``spec.py``).
 
     At each decision UAV u takes the first task of its planned sequence that is still open
     and that it still contributes to (``view.mask``); a task rolled back by CCT stays open,
@@ -113,7 +114,7 @@ class PlanTeacher(OnlinePlanner):
         self.cache_dir = cache_dir
         """Plans are stored here by (instance, planner settings, seed) and reused: runs that
         imitate the same teacher on the same episodes (ablations) plan each episode once."""
-        self.name = f"plan:{planner.name}"
+        self.name = f"online:{planner.name}"
         if fallback is None:
             from .simple import GreedyPlanner
             fallback = GreedyPlanner()
@@ -198,7 +199,7 @@ _REGISTRY: dict[str, Callable[..., OnlinePlanner | OfflinePlanner]] = {}
 _BUILTIN = {
     # planner name -> module that registers it (imported on first use, so a planner's heavy
     # dependencies (ortools, torch, ...) load only when that planner is asked for)
-    "random": "simple", "greedy": "simple",
+    "random": "simple", "greedy": "simple", "earliest": "simple",
     "dispatch": "decoding", "ga": "ga", "pso": "pso", "ha": "hungarian", "mmfa": "mmfa", "cbba": "cbba", "cpsat": "cpsat",
     "policy": "policy",
 }
@@ -219,23 +220,10 @@ def planner_names() -> list[str]:
                   if n in _REGISTRY or importlib.util.find_spec(f"{__package__}.{mod}") is not None)
 
 
-ONLINE_PREFIX = "online:"
-"""``online:NAME`` = offline planner NAME's plan followed under the online rules (``PlanTeacher``)."""
-
-
 def get_planner(name: str, **options) -> OnlinePlanner | OfflinePlanner:
-    """Build planner ``name`` with ``options`` (its constructor's keyword arguments).
-
-    ``online:NAME`` wraps offline planner NAME in a ``PlanTeacher``: its plan is followed
-    under the online rules (CCT, online legality) that the policy and the greedy planner
-    obey, instead of in plan mode; so every planner can be compared under one set of rules."""
-    if name.startswith(ONLINE_PREFIX):
-        inner = get_planner(name[len(ONLINE_PREFIX):], **options)
-        if inner.kind != "offline":
-            raise InputError("planner", name, f"{ONLINE_PREFIX} wraps an offline planner; {inner.name} is online")
-        follower = PlanTeacher(inner)
-        follower.name = name
-        return follower
+    """Build planner ``name`` with ``options`` (its constructor's keyword arguments); an
+    option the constructor does not take is an ``InputError`` naming it. A spec with options
+    and wrappers as one line of text (``online:ga:n_gen=10``): ``spec.planner_from_spec``."""
     if name not in _REGISTRY and name in _BUILTIN:
         import importlib
         try:
@@ -246,41 +234,26 @@ def get_planner(name: str, **options) -> OnlinePlanner | OfflinePlanner:
             raise
     if name not in _REGISTRY:
         raise InputError("planner", name, f"unknown planner; known: {', '.join(planner_names())}")
+    factory = _REGISTRY[name]
+    _check_option_keys(name, factory, options)
     try:
-        return _REGISTRY[name](**options)
+        return factory(**options)
     except TypeError as e:
-        raise InputError(f"planner {name} options", options, str(e)) from None
+        raise InputError("planner", name, f"options {options}: {e}") from None
 
 
-def option_value(raw: str) -> Any:
-    """A planner option's value as written on a command line: JSON (``10``, ``"p.npz"``,
-    ``true``) or else the bare string."""
-    import json
+def _check_option_keys(name: str, factory: Callable, options: dict[str, Any]) -> None:
+    import inspect
     try:
-        return json.loads(raw)
-    except json.JSONDecodeError:
-        return raw
-
-
-def make_teacher(spec: str) -> OnlinePlanner:
-    """The imitation teacher named by ``spec``: ``NAME`` or ``NAME:KEY=VALUE,KEY=VALUE``
-    (planner options, e.g. ``ga:n_gen=10``), optionally ``@DIR`` at the end (an offline
-    teacher's plan cache, e.g. ``ga:n_gen=10@runs/plans``). An offline planner is wrapped in
-    a ``PlanTeacher`` (its plan followed under the online rules)."""
-    spec, _, cache = str(spec).partition("@")
-    name, _, opts = spec.partition(":")
-    options: dict[str, Any] = {}
-    for pair in filter(None, opts.split(",")):
-        key, eq, raw = pair.partition("=")
-        if not eq or not key.isidentifier():
-            raise InputError("bc_teacher", spec, "expected NAME or NAME:KEY=VALUE,KEY=VALUE, e.g. ga:n_gen=10")
-        options[key] = option_value(raw)
-    planner = get_planner(name, **options)
-    if planner.kind != "offline":
-        if cache:
-            raise InputError("bc_teacher", spec + "@" + cache, "a plan cache is for offline teachers only")
-        return planner
-    return PlanTeacher(planner, cache_dir=cache or None)
+        params = list(inspect.signature(factory).parameters.values())
+    except (TypeError, ValueError):  # no signature to read: the constructor decides
+        return
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return
+    known = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    for key, value in options.items():
+        if key not in known:
+            raise InputError(key, value, f"unknown option of planner {name}; known: {', '.join(known) or 'none'}")
 
 
 def run_episode(instance: Instance, planner: OnlinePlanner | OfflinePlanner, seed: int = 0,

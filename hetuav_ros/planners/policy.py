@@ -5,7 +5,7 @@ Each UAV decides for itself, as its own process would: the planner keeps, per UA
 the episode start; a UAV's state advances only at its own decisions. Inference runs on
 the torch-free ``numpy_policy`` unless ``backend="torch"``.
 
-Options (``get_planner("policy", ...)``, ``hetuav simulate --planner policy --strategy S``):
+Options (``get_planner("policy", ...)``, the spec ``policy:strategy=sample,n_samples=5``):
 
 - ``path``: policy file (``hetuav_ros.policy.checkpoint`` format); default the shipped
   ``policies/hetuav_policy.npz``.
