@@ -31,39 +31,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from hetuav_ros.core.errors import InputError  # noqa: E402
 from hetuav_ros.core.testsets import load_testset  # noqa: E402
 from hetuav_ros.core.validate import validate_schedule  # noqa: E402
-from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
+from hetuav_ros.planners import planner_from_spec, run_episode  # noqa: E402
 
 PLANNERS = ["greedy", "ha", "mmfa", "cbba"]
 SCENARIOS = ["S1", "S2", "S3", "S4"]
-
-
-def parse_planner(label: str) -> tuple[str, dict]:
-    """``cbba:graph=ring,discount=0.9`` -> ("cbba", {"graph": "ring", "discount": 0.9})."""
-    name, _, rest = label.partition(":")
-    options = {}
-    for item in filter(None, rest.split(",")):
-        key, eq, value = item.partition("=")
-        if not eq:
-            raise SystemExit(f"--planners: {label!r}: option {item!r} is not key=value")
-        try:
-            options[key] = json.loads(value)
-        except json.JSONDecodeError:
-            options[key] = value
-    return name, options
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", nargs="+", default=SCENARIOS)
     ap.add_argument("--limit", type=int, default=10, help="first N instances of each test set")
-    ap.add_argument("--planners", nargs="+", default=PLANNERS, help="name or name:key=value,...")
+    ap.add_argument("--planners", nargs="+", default=PLANNERS, help="planner specs: name or name:key=value,...")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="write every row and the means here")
     args = ap.parse_args(argv)
-    planners = [(label, *parse_planner(label)) for label in args.planners]
-    for label, name, options in planners:  # bad names and options fail before any run
+    planners = args.planners
+    for label in planners:  # bad names and options fail before any run
         try:
-            get_planner(name, **options)
+            planner_from_spec(label)
         except InputError as e:
             print(f"error: --planners {label}: {e}", file=sys.stderr)
             return 2
@@ -75,11 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     rows, means = [], {}
     for scenario in args.scenarios:
         instances = load_testset(scenario, limit=args.limit)
-        for label, name, options in planners:
+        for label in planners:
             runs = []
             for inst in instances:
                 cpu0 = time.process_time()
-                s = run_episode(inst, get_planner(name, **options), seed=args.seed)
+                s = run_episode(inst, planner_from_spec(label), seed=args.seed)
                 cpu = time.process_time() - cpu0
                 problems = validate_schedule(inst, s)
                 if problems:

@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hetuav_ros.core.testsets import load_testset  # noqa: E402
-from hetuav_ros.planners import get_planner  # noqa: E402
+from hetuav_ros.planners import planner_from_spec  # noqa: E402
 from hetuav_ros.planners.base import run_episode  # noqa: E402
 from hetuav_ros.ros.in_process import run_mission  # noqa: E402
 from hetuav_ros.ros.world_agent import FREE  # noqa: E402
@@ -75,14 +75,14 @@ def main(argv: list[str] | None = None) -> int:
     for sc in a.scenarios:
         free_rel, order_rel, succ_l, succ_f, rows = [], [], [], [], []
         for inst in load_testset(sc, a.instances):
-            lock = run_episode(inst, get_planner(a.planner), seed=0)
+            lock = run_episode(inst, planner_from_spec(a.planner), seed=0)
             m0 = lock.metrics["makespan"]
             res = run_mission(inst, planner=a.planner, seed=0, mode=FREE, time_scale=a.time_scale, max_wall=600)
             mf = res.schedule.metrics["makespan"]
             free_rel.append(mf / m0 - 1)
             succ_l.append(_success(lock))
             succ_f.append(_success(res.schedule))
-            others = [run_episode(inst, get_planner(a.planner), seed=k).metrics["makespan"]
+            others = [run_episode(inst, planner_from_spec(a.planner), seed=k).metrics["makespan"]
                       for k in range(1, a.order_seeds + 1)]
             order_rel += [m / m0 - 1 for m in others]
             rows.append({"instance": inst.name, "lockstep": m0, "free": mf, "free_outcome": res.outcome,

@@ -54,8 +54,9 @@ def loads_torch(pid: int) -> bool:
 
 
 def run_one(out: Path, scenario: str, seed: int, mode: str, time_scale: float, planner: str,
-            planner_options: dict | None = None, swarm_options: dict | None = None) -> dict:
-    """One mission, measured. ``swarm_options``: more ``Swarm`` arguments (``transport="zenoh"``, ...)."""
+            swarm_options: dict | None = None) -> dict:
+    """One mission, measured; ``planner``: a planner spec. ``swarm_options``: more ``Swarm``
+    arguments (``transport="zenoh"``, ...)."""
     inst = generate_scenario(scenario, seed)
     out.mkdir(parents=True, exist_ok=True)
     save_instance(inst, out / "instance.json")
@@ -67,7 +68,6 @@ def run_one(out: Path, scenario: str, seed: int, mode: str, time_scale: float, p
     t_running: list[float] = []
 
     with Swarm(out, out / "instance.json", inst.n, run_id=uuid.uuid4().hex[:12], seed=seed, planner=planner,
-               planner_options=planner_options,
                time_mode=mode, time_scale=time_scale, log_level="warning", discovery_timeout=180,
                **(swarm_options or {})) as swarm:
         def sample() -> None:
@@ -122,8 +122,8 @@ def main() -> int:
     ap.add_argument("--seeds", default="0", help="comma-separated episode/instance seeds")
     ap.add_argument("--modes", default="lockstep,free")
     ap.add_argument("--time-scale", type=float, default=5.0, help="free mode: sim units per wall second")
-    ap.add_argument("--planner", default="greedy")
-    ap.add_argument("--planner-options", default="{}", help='JSON, e.g. \'{"path": "policies/x.npz"}\'')
+    ap.add_argument("--planner", default="greedy", metavar="SPEC",
+                    help="the UAVs' planner spec, e.g. policy:path=policies/x.npz (default greedy)")
     ap.add_argument("--out", default=str(ROOT / "out" / "bench_swarm"))
     ap.add_argument("--json", default=str(ROOT / "out" / "bench_swarm.json"))
     args = ap.parse_args()
@@ -132,7 +132,7 @@ def main() -> int:
         for mode in args.modes.split(","):
             print(f"[bench_swarm] {args.scenario} seed {seed} {mode} ...", file=sys.stderr, flush=True)
             row = run_one(Path(args.out) / f"{args.scenario}-{seed}-{mode}", args.scenario, seed, mode,
-                          args.time_scale, args.planner, json.loads(args.planner_options))
+                          args.time_scale, args.planner)
             rows.append(row)
             print(json.dumps(row), flush=True)
     pairs = {}

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """How much of an offline plan survives the online rules: the imitation teachers compared.
 
-    .venv/bin/python scripts/bench_teachers.py --scenario S1 --instances 12 --teachers dispatch,ga:n_gen=10
+    .venv/bin/python scripts/bench_teachers.py --scenario S1 --instances 12 --teachers online:dispatch online:ga:n_gen=10
 
-For each teacher spec (``planners.base.make_teacher``): the mean makespan of its plan in plan
+For each teacher (a planner spec ``online:NAME[:KEY=VALUE,...]``, ``planners/spec.py``): the mean makespan of its plan in plan
 mode (``run_episode`` of the offline planner: any open task legal, home always legal, no
 CCT), followed under the online legality rule without CCT, and followed under the online
 rules with CCT (``PlanTeacher``, what the policy imitates and must itself obey), next to the
@@ -28,7 +28,8 @@ from hetuav_ros.core.config import SimConfig  # noqa: E402
 from hetuav_ros.core.generator import generate_scenario  # noqa: E402
 from hetuav_ros.core.testsets import TRAINING_SEED_LIMIT  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-from hetuav_ros.planners.base import OfflinePlanner, PlanTeacher, make_teacher  # noqa: E402
+from hetuav_ros.planners.base import OfflinePlanner, PlanTeacher  # noqa: E402
+from hetuav_ros.planners.spec import planner_from_spec  # noqa: E402
 
 
 class Memo(OfflinePlanner):
@@ -53,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="S1")
     ap.add_argument("--instances", type=int, default=12)
     ap.add_argument("--first-seed", type=int, default=5000)
-    ap.add_argument("--teachers", default="dispatch,ga:n_gen=10", help="comma list of teacher specs")
+    ap.add_argument("--teachers", nargs="+", default=["online:dispatch", "online:ga:n_gen=10"], metavar="SPEC",
+                    help="teacher specs online[:cache=DIR]:NAME[:KEY=VALUE,...]")
     a = ap.parse_args(argv)
     seeds = range(a.first_seed, a.first_seed + a.instances)
     if a.instances < 1 or a.first_seed < 0 or seeds[-1] >= TRAINING_SEED_LIMIT:
@@ -65,8 +67,8 @@ def main(argv: list[str] | None = None) -> int:
           "| followed online (CCT) | planning s / episode |")
     print("|---|---|---|---|---|")
     print(f"| greedy planner | - | - | {base:.2f} | - |")
-    for spec in a.teachers.split(","):
-        teacher = make_teacher(spec)
+    for spec in a.teachers:
+        teacher = planner_from_spec(spec)
         if not isinstance(teacher, PlanTeacher):
             ap.error(f"--teachers: {spec!r} is an online planner (nothing to follow)")
         teacher = PlanTeacher(Memo(teacher.planner), cache_dir=teacher.cache_dir)

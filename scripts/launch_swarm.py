@@ -58,10 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="generate the instance of this scenario (S1..S4) instead")
     p.add_argument("--seed", type=int, default=0, help="episode seed (and instance seed with --scenario) (default 0)")
     p.add_argument("--instance-seed", type=int, help="seed of the generated instance (default: --seed)")
-    p.add_argument("--planner", default="auto",
-                   help="online planner of every UAV: policy, greedy, or auto = policy when a shipped policy "
+    p.add_argument("--planner", default="auto", metavar="SPEC",
+                   help="online planner spec of every UAV, NAME[:KEY=VALUE,...] (policy, greedy, "
+                        "policy:strategy=sample,n_samples=5, ...), or auto = policy when a shipped policy "
                         "exists, else greedy (default auto)")
-    p.add_argument("--strategy", help="planner option 'strategy' (policy: greedy, sample, boltzmann)")
     p.add_argument("--time-mode", choices=("lockstep", "free"), default="lockstep",
                    help="lockstep: deterministic, reproduces 'hetuav simulate'; free: paced by wall time")
     p.add_argument("--time-scale", type=float, default=10.0, metavar="X",
@@ -104,24 +104,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def choose_planner(args) -> tuple[str, dict]:
-    from hetuav_ros.planners import get_planner
+def choose_planner(args) -> str:
+    """The canonical planner spec every UAV node gets as its ``planner`` parameter."""
+    from hetuav_ros.planners import format_spec, planner_from_spec
 
-    options = {} if args.strategy is None else {"strategy": args.strategy}
-    name = args.planner
-    if name == "auto":
+    spec = args.planner
+    if spec == "auto":
         try:
-            get_planner("policy", **options)
-            name = "policy"
+            planner_from_spec("policy")
+            spec = "policy"
         except (InputError, ImportError) as e:
-            if args.strategy is not None:
-                raise
             print(f"[{PROG}] no usable policy ({e}); flying the greedy planner", file=sys.stderr)
-            name = "greedy"
-    planner = get_planner(name, **options)  # fails here, with one line, rather than in 50 processes
+            spec = "greedy"
+    planner = planner_from_spec(spec)  # fails here, with one line, rather than in 50 processes
     if planner.kind != "online":
-        raise Usage(f"--planner {name}: an offline planner cannot fly a decentralised swarm (use policy or greedy)")
-    return name, options
+        raise Usage(f"--planner {spec}: an offline planner cannot fly a decentralised swarm (use policy or greedy)")
+    return format_spec(spec)
 
 
 def kill_plan(args, n: int):
@@ -184,7 +182,7 @@ def main(argv=None) -> int:
     pert = perturbation_from_args(args)
     sim = {} if not args.no_cct else {"cct": False}
     SimConfig(**sim)
-    planner, options = choose_planner(args)
+    planner = choose_planner(args)
     kills = kill_plan(args, instance.n)
     ros2_uavs = ros2_uav_ids(args, instance.n)
     if args.transport != "ros2" and importlib.util.find_spec("zenoh") is None:
@@ -213,7 +211,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGHUP, on_term)
     with Swarm(out, out / "instance.json", instance.n, run_id=run_id, seed=args.seed, planner=planner,
-               planner_options=options, sim_config=sim, perturbation=pert.to_dict(), time_mode=args.time_mode,
+               sim_config=sim, perturbation=pert.to_dict(), time_mode=args.time_mode,
                time_scale=args.time_scale, kills=kills, record=str(record) if record else None,
                recording_id=recording_id, domain_id=args.domain_id, log_level=args.log_level,
                discovery_timeout=args.discovery_timeout, death_grace=args.death_grace, transport=args.transport,

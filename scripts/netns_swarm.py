@@ -214,7 +214,7 @@ def main(argv=None) -> int:
     from hetuav_ros.core.generator import generate_scenario
     from hetuav_ros.core.instance_io import save_instance
     from hetuav_ros.core.validate import validate_schedule
-    from hetuav_ros.planners import get_planner, run_episode
+    from hetuav_ros.planners import planner_from_spec, run_episode
     from hetuav_ros.ros.launch import ROUTER, WORLD, Kill, Placement, Swarm
 
     inst = generate_scenario(args.scenario, args.seed)
@@ -299,7 +299,7 @@ def main(argv=None) -> int:
             report["schedule_valid"] = not invalid
             problems += [f"schedule invalid: {x}" for x in invalid[:5]]
             if args.time_mode == "lockstep" and not kills:
-                ref = run_episode(inst, get_planner(args.planner), seed=args.seed)
+                ref = run_episode(inst, planner_from_spec(args.planner), seed=args.seed)
                 a, b = sched.to_dict(), ref.to_dict()
                 a.pop("planner"), b.pop("planner")
                 report["schedule_equals_simulator"] = a == b

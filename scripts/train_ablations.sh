@@ -25,7 +25,7 @@ for v in full no_lstm no_attention no_cct; do
     [ -f "$run/checkpoint.npz" ] && resume=(--resume "$run/checkpoint.npz")
     if [ ! -f "$run/best.npz" ] || [ ${#resume[@]} -gt 0 ]; then
       # shellcheck disable=SC2086
-      $PY scripts/train.py --exp-name "abl_${v}" --scenarios S1,S2,S3 --bc-teacher "ga:n_gen=10@runs/abl_plans" \
+      $PY scripts/train.py --exp-name "abl_${v}" --scenarios S1,S2,S3 --bc-teacher "online:cache=runs/abl_plans:ga:n_gen=10" \
         --bc-updates "$ROUNDS" --total-steps 2048 --eval-every "$ROUNDS" --save-every 1 --num-workers 2 \
         --no-progress ${FLAGS[$v]} "${resume[@]}" 2>&1 | tee "out/ablations/${v}.train.log" | grep -v Warn
     fi

@@ -177,9 +177,12 @@ def test_gaps_from_a_reference_csv(tmp_path, capsys):
     (["--instances", "0"], "--instances = 0"),
     (["--instances", "x"], "--instances"),
     (["--planners", "no_such_planner"], "--planners = 'no_such_planner'"),
-    (["--planners", "greedy", "--planner-opt", "greedy.no_such_option=1"], "--planner-opt"),
-    (["--planners", "greedy", "--planner-opt", "ga.n_gen=1"], "is not in --planners"),
-    (["--planners", "greedy", "--planner-opt", "n_gen"], "expected NAME.KEY=VALUE"),
+    (["--planners", "greedy:no_such_option=1"], "no_such_option = 1: unknown option of planner greedy"),
+    (["--planners", "ga:n_gen=1,n_gen=2"], "n_gen = '2': given twice"),
+    (["--planners", "ga:n_gen"], "--planners = 'ga:n_gen': n_gen: unknown"),
+    (["--planners", "online:greedy"], "online wraps an offline planner"),
+    (["--planners", "online:no_such_planner"], "no_such_planner: unknown"),
+    (["--planner-opt", "ga.n_gen=1"], "unrecognized arguments"),
     (["--scenarios", "S9"], "--scenarios = 'S9'"),
     (["--failure-prob", "1.5"], "--failure-prob = 1.5"),
     (["--levels", "0.2"], "goes with --robustness"),
@@ -283,3 +286,27 @@ def test_results_csv_has_no_blank_lines_after_a_resume(tmp_path):
         write_results(tmp_path / "results.csv", read_results(tmp_path / "results.csv"))
     lines = (tmp_path / "results.csv").read_text().split("\n")
     assert len(lines) == 4 and lines[-1] == "" and all(lines[:-1])
+
+
+def test_planner_specs_fill_the_planner_column_and_resume(tmp_path, capsys):
+    out = tmp_path / "specs"
+    argv = ("--scenarios", "S1", "--planners", "greedy:join_first=false", "greedy", "online:dispatch",
+            "--instances", "1", "--jobs", "1", "--out", str(out), "--quiet")
+    assert bench(*argv) == 0
+    rows = read_results(out / "results.csv")
+    assert sorted(r["planner"] for r in rows) == ["greedy", "greedy:join_first=false", "online:dispatch"]
+    assert "planner_options" not in rows[0]
+    assert (out / "gantt_S1_greedy-join_first=false.png").is_file() and (out / "gantt_S1_online-dispatch.png").is_file()
+    capsys.readouterr()
+    assert bench(*argv) == 0
+    assert "0 run now, 3 already in results.csv" in capsys.readouterr().out
+
+
+def test_results_with_an_options_column_read_as_specs():
+    """Files written when the options had a column of their own (planner_options JSON)."""
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "docs" / "results" / "bench-full" / "results.csv"
+    rows = read_results(path)
+    planners = {r["planner"] for r in rows}
+    assert {"ga:n_gen=50", "pso:n_gen=100", "cpsat:time_limit=15", "greedy"} <= planners
+    assert any(r["gap_to_best"] for r in compute_gaps(rows))  # cpsat:time_limit=15 is the exact planner

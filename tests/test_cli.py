@@ -216,8 +216,21 @@ def test_unknown_planner(capsys, instance_file):
 
 
 def test_unknown_planner_option(capsys, instance_file):
-    line = usage_error(capsys, ["simulate", str(instance_file), "--planner", "greedy", "--strategy", "x"])
-    assert "--strategy" in line and "'x'" in line
+    line = usage_error(capsys, ["simulate", str(instance_file), "--planner", "greedy:strategy=x"])
+    assert line.startswith("hetuav: error: strategy = 'x': unknown option of planner greedy")
+
+
+@pytest.mark.parametrize("spec, key", [
+    ("greedy:join_first=", "join_first"),       # no value
+    ("ga:n_gen=1,n_gen=2", "n_gen"),            # twice
+    ("ga:weights=[1,2", "weights"),             # unbalanced bracket
+    ("ga:=3", "planner"),                       # no key
+    ("", "planner"),                            # no name
+    ("--strategy", "planner"),                  # not a name (argparse passes it as the value)
+])
+def test_bad_planner_spec_is_one_line_naming_the_key(capsys, instance_file, spec, key):
+    line = usage_error(capsys, ["simulate", str(instance_file), f"--planner={spec}"])
+    assert line.startswith(f"hetuav: error: {key} = ")
 
 
 def test_unknown_scenario(tmp_path, capsys):
@@ -307,12 +320,14 @@ def test_simulate_reports_an_invalid_schedule_and_writes_nothing(tmp_path, capsy
 
 def test_planner_options_reach_the_planner_and_bad_ones_are_one_line(capsys):
     from hetuav_ros.cli import main as cli_main
-    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy", "--planner-opt", "join_first=false",
-                     "--json"]) == 0
-    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy", "--planner-opt", "nosuch=1"]) == 2
+    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy:join_first=false", "--json"]) == 0
+    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy:nosuch=1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nosuch" in err[0]
-    assert cli_main(["simulate", "--scenario", "S1", "--planner-opt", "novalue"]) == 2
+    assert cli_main(["simulate", "--scenario", "S1", "--planner", "greedy:novalue"]) == 2
+    for gone in (["--planner-opt", "join_first=false"], ["--strategy", "sample"]):  # the old forms are gone
+        assert cli_main(["simulate", "--scenario", "S1", *gone]) == 2
+        assert "unrecognized arguments" in capsys.readouterr().err
 
 
 def test_train_hands_its_options_to_the_trainer(capsys):

@@ -20,3 +20,20 @@ def test_bad_option_is_one_line_naming_it(tmp_path, option, value):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and option in lines[0] and lines[0].startswith("launch_swarm: error:"), r.stderr
     assert not (tmp_path / "run").exists()  # nothing written
+
+
+@pytest.mark.parametrize("spec,named", [("greedy:nosuch=1", "nosuch"), ("policy:strategy=sample,strategy=greedy",
+                                                                       "strategy"), ("ga", "offline planner")])
+def test_bad_planner_spec_is_one_line_naming_the_key(tmp_path, spec, named):
+    r = subprocess.run([sys.executable, str(LAUNCH), "--scenario", "S1", "--planner", spec, "-o", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0] and lines[0].startswith("launch_swarm: error:"), r.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_strategy_shortcut_is_gone(tmp_path):
+    r = subprocess.run([sys.executable, str(LAUNCH), "--scenario", "S1", "--strategy", "sample"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unrecognized arguments: --strategy" in r.stderr

@@ -13,7 +13,9 @@ from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.core.view import DONE
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.planners.base import OfflinePlanner, Plan, PlanTeacher, make_teacher
+from hetuav_ros.planners.base import OfflinePlanner, Plan, PlanTeacher
+from hetuav_ros.planners.spec import planner_from_spec
+from hetuav_ros.policy.improve import planner_teacher
 
 
 class Fixed(OfflinePlanner):
@@ -75,21 +77,22 @@ def test_a_rolled_back_uav_returns_to_its_planned_task():
 
 
 def test_teacher_specs():
-    t = make_teacher("ga:n_gen=3,pop_size=8")
-    assert isinstance(t, PlanTeacher) and t.planner.n_gen == 3 and t.name == "plan:ga"
-    assert make_teacher("greedy").name == "greedy"    # online planners are their own teacher
-    for bad, field in (("ga:n_gen", "bc_teacher"), ("nope", "planner"), ("ga:n_gen=x", "n_gen")):
+    t = planner_teacher("online:ga:n_gen=3,pop_size=8")
+    assert isinstance(t, PlanTeacher) and t.planner.n_gen == 3 and t.name == "online:ga"
+    assert planner_teacher("greedy").name == "greedy"    # online planners are their own teacher
+    for bad, field in (("online:ga:n_gen", "planner"), ("nope", "planner"), ("online:ga:n_gen=x", "n_gen"),
+                       ("ga:n_gen=3", "planner")):    # an offline planner teaches through online:
         with pytest.raises(InputError) as e:
-            make_teacher(bad)
+            planner_teacher(bad)
         assert e.value.field == field
     with pytest.raises(InputError):
         PlanTeacher(get_planner("greedy"))
 
 
-@pytest.mark.parametrize("spec", ["dispatch", "ga:n_gen=2"])
+@pytest.mark.parametrize("spec", ["online:dispatch", "online:ga:n_gen=2"])
 def test_the_teachers_schedules_validate(spec):
     inst = generate_scenario("S1", 17)
-    sched = run_episode(inst, make_teacher(spec), seed=17)
+    sched = run_episode(inst, planner_teacher(spec), seed=17)
     validate_schedule(inst, sched)
     assert sched.metrics["success_rate"] == 1.0
 
@@ -110,24 +113,30 @@ def test_the_plan_cache_plans_each_episode_once(tmp_path):
     next(tmp_path.iterdir()).write_text("{half a fi")      # a broken cache file is planned again
     decisions(inst, PlanTeacher(Counting([[1, 0]]), cache_dir=str(tmp_path)))
     assert calls == [0, 0]
-    t = make_teacher(f"dispatch@{tmp_path}/plans")
+    t = planner_teacher(f"online:cache={tmp_path}/plans:dispatch")
     assert isinstance(t, PlanTeacher) and t.cache_dir == f"{tmp_path}/plans"
-    with pytest.raises(InputError):
-        make_teacher(f"greedy@{tmp_path}")
+    for bad, field in ((f"greedy:cache={tmp_path}", "cache"),            # not a wrapper's option
+                       (f"online:dispatch:cache={tmp_path}", "cache"),    # cache=... belongs to dispatch there
+                       ("online:cache=[1]:dispatch", "cache")):
+        with pytest.raises(InputError) as e:
+            planner_teacher(bad)
+        assert e.value.field == field, e.value
 
 
 def test_online_prefix_scores_an_offline_planner_under_the_online_rules():
     """``online:NAME`` is NAME's plan followed by a PlanTeacher (the policy's rules), not plan
     mode: its episode is exactly the teacher's, and the schedule is valid."""
     inst = generate_scenario("S1", 5005)
-    p = get_planner("online:dispatch")
+    p = planner_from_spec("online:dispatch")
     assert p.kind == "online" and p.name == "online:dispatch"
     online = run_episode(inst, p, seed=0)
-    ref = run_episode(inst, make_teacher("dispatch"), seed=0)
+    ref = run_episode(inst, PlanTeacher(get_planner("dispatch")), seed=0)
     assert online.metrics["makespan"] == pytest.approx(ref.metrics["makespan"])
     assert online.metrics["decisions"] == ref.metrics["decisions"]
     validate_schedule(inst, online)
     with pytest.raises(InputError, match="online:greedy"):
-        get_planner("online:greedy")
+        planner_from_spec("online:greedy")
     with pytest.raises(InputError, match="n_gen"):
-        get_planner("online:ga", n_gen=0)
+        planner_from_spec("online:ga:n_gen=0")
+    with pytest.raises(InputError, match="unknown planner"):
+        get_planner("online:dispatch")  # get_planner takes a name; specs: planner_from_spec

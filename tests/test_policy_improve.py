@@ -11,7 +11,7 @@ from hetuav_ros.core.generator import generate_scenario
 from hetuav_ros.core.observation import ObservationBuilder
 from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.policy.improve import (RolloutTeacher, greedy_finish, greedy_step, parse_teacher,
+from hetuav_ros.policy.improve import (RolloutTeacher, greedy_finish, greedy_step, rollout_teacher,
                                        rollout_episode)
 from hetuav_ros.policy.numpy_policy import load_policy
 
@@ -120,18 +120,20 @@ def test_greedy_step_leaves_the_simulator_alone(net_file):
     assert logits.shape == (inst.p + 1,) and a == int(np.argmax(logits))
 
 
-@pytest.mark.parametrize("spec,msg", [("rollout:k=0", "k must be"), ("rollout:min_prob=1.5", "min_prob"),
-                                      ("rollout:depth=3", "expected rollout"), ("rollout:k=x", "not a number"),
-                                      ("rollout:boost=0.5", "boost must"),
-                                      ("rollout@runs/plans", "plan cache")])
-def test_bad_rollout_teacher_specs_name_the_flag(spec, msg):
+@pytest.mark.parametrize("spec,field,msg", [("rollout:k=0", "k", "k must be"), ("rollout:min_prob=1.5", "min_prob", "min_prob"),
+                                            ("rollout:depth=3", "depth", "unknown option of the rollout teacher"),
+                                            ("rollout:k=x", "k", "integer"), ("rollout:k=2.5", "k", "integer"),
+                                            ("rollout:boost=0.5", "boost", "boost must"),
+                                            ("rollout:k=3,k=4", "k", "twice"),
+                                            ("rollout:greedy", "planner", "wraps nothing")])
+def test_bad_rollout_teacher_specs_name_the_key(spec, field, msg):
     with pytest.raises(InputError, match=msg) as e:
-        parse_teacher(spec)
-    assert e.value.field == "bc_teacher"
+        rollout_teacher(spec)
+    assert e.value.field == field and "\n" not in str(e.value)
 
 
-def test_parse_teacher():
-    assert parse_teacher("rollout") == RolloutTeacher()
-    assert parse_teacher("rollout:k=5,min_prob=0.02") == RolloutTeacher(5, 0.02)
-    assert parse_teacher("rollout:boost=5").boost == 5.0
-    assert parse_teacher("greedy") is None and parse_teacher("ga:n_gen=10") is None
+def test_rollout_teacher_spec():
+    assert rollout_teacher("rollout") == RolloutTeacher()
+    assert rollout_teacher("rollout:k=5,min_prob=0.02") == RolloutTeacher(5, 0.02)
+    assert rollout_teacher("rollout:boost=5").boost == 5.0
+    assert rollout_teacher("greedy") is None and rollout_teacher("online:ga:n_gen=10") is None

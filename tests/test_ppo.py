@@ -104,13 +104,14 @@ def test_a_plan_teacher_per_episode_slot():
     the teacher's own run of that instance (one shared teacher would mix up the plans)."""
     from hetuav_ros.core.generator import generate_scenario
     from hetuav_ros.planners import run_episode
-    from hetuav_ros.planners.base import make_teacher
+    from hetuav_ros.planners.base import PlanTeacher
+    from hetuav_ros.planners.decoding import DispatchPlanner
 
     cfg = small_cfg("--scenarios", "S1,S2")
-    _, eps = collect(cfg, 200, teacher="dispatch")
+    _, eps = collect(cfg, 200, teacher="online:dispatch")
     assert len(eps) >= 4
     for e in eps:
-        ref = run_episode(generate_scenario(e.scenario, e.seed), make_teacher("dispatch"), seed=e.seed)
+        ref = run_episode(generate_scenario(e.scenario, e.seed), PlanTeacher(DispatchPlanner()), seed=e.seed)
         assert e.metrics["makespan"] == pytest.approx(ref.metrics["makespan"])
         assert e.decisions == ref.metrics["decisions"]
 
@@ -118,8 +119,8 @@ def test_a_plan_teacher_per_episode_slot():
 def test_dagger_executes_the_policy_and_records_the_teacher(monkeypatch):
     """--bc-beta 0: every executed action is the policy's own (the episodes are exactly the
     policy's greedy run), and every recorded action is the teacher's label at that state."""
-    from hetuav_ros.planners import base
     from hetuav_ros.planners.simple import GreedyPlanner
+    from hetuav_ros.policy import rollout
 
     labels: list[int] = []
 
@@ -129,7 +130,7 @@ def test_dagger_executes_the_policy_and_records_the_teacher(monkeypatch):
             labels.append(a)
             return a
 
-    monkeypatch.setattr(base, "make_teacher", lambda spec: Recording())
+    monkeypatch.setattr(rollout, "planner_teacher", lambda spec: Recording())
     cfg = small_cfg("--scenarios", "S1")
     torch.manual_seed(3)
     m = ActorCritic(cfg.model_config())
@@ -220,8 +221,10 @@ def test_config_parsing():
     assert d["penalty_start"] == -0.5 and d["penalty_end"] == -0.1
     with pytest.raises(InputError):
         ppo.parse_args(["--scenarios", "S9"])
-    with pytest.raises(InputError, match="--bc-teacher"):
-        ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "ga:n_gen=0"])
+    with pytest.raises(InputError, match="--bc-teacher.*n_gen = 0"):
+        ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "online:ga:n_gen=0"])
+    with pytest.raises(InputError, match="--bc-teacher.*online:ga"):  # an offline planner teaches through online:
+        ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "ga"])
     with pytest.raises(InputError, match="--bc-teacher.*k must be"):
         ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "rollout:k=0"])
     assert ppo.parse_args(["--bc-updates", "1", "--bc-teacher", "rollout:k=3,min_prob=0.02"]).bc_teacher.startswith("rollout")

@@ -23,6 +23,7 @@ from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.core.view import UAV_STATE_NAMES
 from hetuav_ros.planners import get_planner, run_episode
 from hetuav_ros.planners.base import OnlinePlanner
+from hetuav_ros.planners.spec import PlannerSpec, format_spec
 from hetuav_ros.ros.in_process import run_mission
 from hetuav_ros.transport.base import TOPIC_BROADCAST, TOPIC_WORLD, InProcessBus
 
@@ -339,7 +340,8 @@ def test_lockstep_with_the_policy_planner_reproduces_the_simulator(tmp_path):
     write_random_policy(path)
     inst = generate_scenario("S1", 5)
     ref = run_episode(inst, get_planner("policy", path=path), seed=3, perturbation=PERTURBED)
-    res = run_mission(inst, planner="policy", planner_options={"path": str(path)}, seed=3, perturbation=PERTURBED)
+    res = run_mission(inst, planner=format_spec(PlannerSpec("policy", {"path": str(path)})), seed=3,
+                      perturbation=PERTURBED)
     assert without_planner(res.schedule) == without_planner(ref)
     assert res.world.stats.cct_mismatch == 0
 

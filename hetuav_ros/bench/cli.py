@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import os
 import shlex
 import sys
@@ -18,7 +17,7 @@ from typing import Any, Sequence
 
 from ..cli import add_perturbation_args, perturbation_from_args
 from ..core.errors import InputError
-from ..planners.base import option_value
+from ..planners.spec import WRAPPERS, format_spec, parse_spec, planner_from_spec
 from . import report
 from .results import compute_gaps, read_results, row_key, write_results
 from .sweep import RESULTS_CSV as RESULTS_CSV_NAME
@@ -39,8 +38,12 @@ metric, solve time, validity, errors, planner info and gaps to CP-SAT's best kno
 bound), summary.md (mean and std per scenario and planner), makespan_box_<S>.png,
 gantt_<S>_<planner>.png (first instance, first seed) and, with --save-schedules, every schedule.
 
-Resumable: a run whose key (scenario, instance, planner, seed, perturbation levels, CCT,
-planner options) is already in <out>/results.csv is skipped, so re-running the same command
+--planners takes planner specs, NAME[:KEY=VALUE,...] (e.g. ga:n_gen=50, online:ga:n_gen=10,
+policy:strategy=sample): each spec is one planner of the sweep, and results.csv's planner
+column holds its canonical text, so one planner with two option sets is two planners.
+
+Resumable: a run whose key (scenario, instance, planner spec, seed, perturbation levels,
+CCT) is already in <out>/results.csv is skipped, so re-running the same command
 after an interruption only does what is missing (delete results.csv to start over;
 --retry-errors runs the error rows again). The reports cover every row of results.csv.
 
@@ -55,7 +58,7 @@ BENCH_EXAMPLES = """\
 examples:
   hetuav bench --scenarios S1 --planners greedy random --instances 10 --out out/bench-smoke
   hetuav bench --scenarios S1 S2 S3 S4 --instances 50 --out out/bench-full      # every planner
-  hetuav bench --scenarios S1 --planners ga cpsat --planner-opt ga.n_gen=50 cpsat.time_limit=30
+  hetuav bench --scenarios S1 --planners ga:n_gen=50 cpsat:time_limit=30 online:ga:n_gen=10
   hetuav bench --scenarios S2 --planners greedy ga --failure-prob 0.3 --seeds 5 --out out/fail
   hetuav bench --robustness --planners greedy ga --instances 10 --out out/robustness
   hetuav bench --scenarios S1 --planners greedy --reference out/bench-full/results.csv"""
@@ -72,8 +75,9 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
                               description=BENCH_HELP, epilog=BENCH_EXAMPLES)
     p.add_argument("--scenarios", nargs="+", metavar="S",
                    help=f"test sets to run (default S1 S2 S3 S4; {ROBUSTNESS_SCENARIO} with --robustness)")
-    p.add_argument("--planners", nargs="+", metavar="NAME",
-                   help="planner names, or 'all' (default: every planner available, see 'hetuav planners')")
+    p.add_argument("--planners", nargs="+", metavar="SPEC",
+                   help="planner specs NAME[:KEY=VALUE,...], or 'all' (default: every planner available with "
+                        "its default options, see 'hetuav planners')")
     p.add_argument("--instances", type=int, default=50, metavar="N",
                    help="the first N instances of each test set, 1..50 (default 50)")
     p.add_argument("--seeds", type=int, default=1, metavar="K", help="episode seeds 0..K-1 per instance (default 1)")
@@ -82,8 +86,6 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/bench", metavar="DIR", help="output directory (default out/bench)")
     add_perturbation_args(p)
     p.add_argument("--no-cct", action="store_true", help="online planners without CCT (offline plans never use it)")
-    p.add_argument("--planner-opt", nargs="+", action="extend", default=[], metavar="NAME.KEY=VALUE",
-                   help="a planner constructor option, VALUE as JSON (5, 0.5, true, \"x\") or a bare string")
     p.add_argument("--reference", nargs="+", action="extend", default=[], metavar="CSV",
                    help="results.csv of other sweeps whose runs (CP-SAT's above all) count for the gaps")
     p.add_argument("--save-schedules", action="store_true", help="write every schedule under DIR/schedules/")
@@ -158,11 +160,10 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
         Perturbation(*c)
 
     planners = _planners(args.planners)
-    options = _planner_options(args.planner_opt, planners)
     unavailable: dict[str, str] = {}
     for name in planners:
         try:
-            _build(name, options.get(name, {}))
+            _build(name)
         except InputError as e:
             if args.planners and args.planners != ["all"]:
                 raise
@@ -180,7 +181,7 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise _error("--out", args.out, "is a file; give a directory")
-    return {"scenarios": scenarios, "planners": planners, "unavailable": unavailable, "options": options,
+    return {"scenarios": scenarios, "planners": planners, "unavailable": unavailable,
             "jobs": jobs, "configs": configs,
             "levels": levels, "paths": paths, "reference": reference, "out": out}
 
@@ -191,13 +192,19 @@ def _planners(names: Sequence[str] | None) -> list[str]:
     available = planner_names()
     if not names or list(names) == ["all"]:
         return sorted(available, key=lambda n: (PLANNER_ORDER.index(n) if n in PLANNER_ORDER else len(PLANNER_ORDER), n))
-    for n in names:
-        if n == "all":
-            raise _error("--planners", n, "'all' stands alone")
-        if n not in available and not _registered(n):
-            known = ", ".join(available)
-            raise _error("--planners", n, f"unknown or not available in this checkout; available: {known}")
-    return list(dict.fromkeys(names))
+    specs = []
+    for text in names:
+        if text == "all":
+            raise _error("--planners", text, "'all' stands alone")
+        spec = parse_spec(text)
+        while spec is not None:
+            n = spec.name
+            if n not in WRAPPERS and n not in available and not _registered(n):
+                known = ", ".join(available)
+                raise _error("--planners", text, f"{n}: unknown or not available in this checkout; available: {known}")
+            spec = spec.inner
+        specs.append(format_spec(text))
+    return list(dict.fromkeys(specs))
 
 
 def _registered(name: str) -> bool:
@@ -213,33 +220,17 @@ def _registered(name: str) -> bool:
     return True
 
 
-def _planner_options(items: Sequence[str], planners: Sequence[str]) -> dict[str, dict[str, Any]]:
-    out: dict[str, dict[str, Any]] = {}
-    for item in items:
-        head, eq, text = item.partition("=")
-        name, dot, key = head.partition(".")
-        if not eq or not dot or not name or not key.isidentifier():
-            raise _error("--planner-opt", item, "expected NAME.KEY=VALUE, e.g. ga.n_gen=50")
-        if name not in planners:
-            raise _error("--planner-opt", item, f"planner {name!r} is not in --planners ({' '.join(planners)})")
-        out.setdefault(name, {})[key] = option_value(text)
-    return out
-
-
-def _build(name: str, options: dict[str, Any]):
+def _build(spec: str):
     """Build the planner once here, so that a bad option fails before any run."""
-    from ..planners import get_planner
-
     try:
-        return get_planner(name, **options)
+        return planner_from_spec(spec)
     except ImportError as e:
-        raise _error("--planners", name, f"needs {e.name or e}, which is not installed "
+        raise _error("--planners", spec, f"needs {e.name or e}, which is not installed "
                      "(see requirements/ and scripts/setup_env.sh)") from None
     except InputError as e:
-        if options:
-            raise _error("--planner-opt", " ".join(f"{name}.{k}={json.dumps(v)}" for k, v in options.items()),
-                         f"planner {name!r}: {e}") from None
-        raise _error("--planners", name, f"cannot run here: {e}") from None
+        if spec != parse_spec(spec).name:
+            raise  # a bad option (its key is the field) or wrapper: as it is
+        raise _error("--planners", spec, f"cannot run here: {e}") from None
 
 
 # ---- running --------------------------------------------------------------------------------
@@ -254,8 +245,7 @@ def _specs(args: argparse.Namespace, plan: dict[str, Any]) -> list[RunSpec]:
                         gantt = not args.robustness and k == 0 and seed == first_seed
                         specs.append(RunSpec(
                             scenario=scen, k=k, planner=name, seed=seed, perturbation=tuple(config),
-                            cct=not args.no_cct, options=tuple(sorted(plan["options"].get(name, {}).items())),
-                            instance_path=str(path), out_dir=str(plan["out"]),
+                            cct=not args.no_cct, instance_path=str(path), out_dir=str(plan["out"]),
                             save_schedule=args.save_schedules or gantt))
     return specs
 
@@ -319,7 +309,7 @@ def _sort_key(plan: dict[str, Any]):
     def key(r: dict[str, str]):
         return (r["failure_prob"], r["param_variation"], r["dynamic_rate"], r["cct"] != "True",
                 scen.get(r["scenario"], len(scen)), r["scenario"], pl.get(r["planner"], len(pl)), r["planner"],
-                r["planner_options"], r["instance"], int(r["seed"] or 0))
+                r["instance"], int(r["seed"] or 0))
     return key
 
 
@@ -342,14 +332,13 @@ def _plots(plan: dict[str, Any], rows: list[dict[str, str]]) -> list[Path]:
         instance = load_instance(plan["paths"][scen][0])
         for name in plan["planners"]:
             spec = RunSpec(scenario=scen, k=0, planner=name, seed=0, perturbation=(config.failure_prob,
-                           config.param_variation, config.dynamic_rate), cct=config.cct,
-                           options=tuple(sorted(plan["options"].get(name, {}).items())), out_dir=str(out))
+                           config.param_variation, config.dynamic_rate), cct=config.cct, out_dir=str(out))
             path = spec.schedule_path()
             if not path.is_file():
                 print(f"bench: no schedule of {scen}/{spec.instance} {name} seed 0 (the run failed?): no Gantt chart",
                       file=sys.stderr)
                 continue
-            png = plot_gantt(instance, load_schedule(path), out / f"gantt_{scen}_{name.replace(':', '-')}.png")
+            png = plot_gantt(instance, load_schedule(path), out / f"gantt_{scen}_{report.file_label(name)}.png")
             written.append(png)
     return written
 
@@ -419,8 +408,6 @@ def _command(args: argparse.Namespace) -> str:
             parts += [f"--{option.replace('_', '-')}", f"{getattr(args, option):g}"]
     if args.no_cct:
         parts.append("--no-cct")
-    if args.planner_opt:
-        parts += ["--planner-opt"] + list(args.planner_opt)
     if args.reference:
         parts += ["--reference"] + list(args.reference)
     if args.save_schedules:

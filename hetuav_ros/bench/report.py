@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -37,8 +38,13 @@ def ok(row: dict[str, str]) -> bool:
 
 
 def planner_label(row: dict[str, str]) -> str:
-    opts = row.get("planner_options") or ""
-    return row["planner"] if not opts else f"{row['planner']} {opts}"
+    """The planner spec of a row (``ga:n_gen=50``): how tables and plots name a planner."""
+    return row["planner"]
+
+
+def file_label(spec: str) -> str:
+    """A planner spec as part of a file name: ``online:ga:n_gen=10`` -> ``online-ga-n_gen=10``."""
+    return re.sub(r"[^A-Za-z0-9_.=+-]+", "-", spec).strip("-")
 
 
 @dataclass(frozen=True, order=True)

@@ -1,7 +1,9 @@
 """Planners: online (decide at each decision point from a UAV's view) or offline (plan per-UAV
-task sequences that the one simulator executes). ``get_planner(name)`` builds one by name."""
+task sequences that the one simulator executes). ``get_planner(name)`` builds one by name,
+``planner_from_spec("online:ga:n_gen=10")`` from a planner spec (``spec.py``)."""
 
 from .base import OfflinePlanner, OnlinePlanner, Plan, PlanFollower, get_planner, planner_names, register, run_episode
+from .spec import PlannerSpec, format_spec, parse_spec, planner_from_spec
 
 __all__ = ["OfflinePlanner", "OnlinePlanner", "Plan", "PlanFollower", "get_planner", "planner_names",
-           "register", "run_episode"]
+           "register", "run_episode", "PlannerSpec", "format_spec", "parse_spec", "planner_from_spec"]

@@ -13,7 +13,8 @@ optimisation", 2013) with the greedy policy as base policy. Its cost improvement
 property holds here: the greedy action is always a candidate and its forked mission is
 exactly what greedy inference would do from there, so following the teacher at every
 decision never ends worse than greedy inference from the same state
-(``rollout_episode``; tested). Imitating it (``--bc-teacher rollout:k=3``, a few
+(``rollout_episode``; tested). Imitating it (``--bc-teacher rollout:k=3``, a planner
+spec, see ``planners/spec.py``; a few
 rounds with fresh labels from the current weights) is approximate policy iteration,
 as in expert iteration (Anthony et al. 2017). Unlike a plan teacher, the labels are a
 function of the state the policy is in, so they never go stale when the student leaves
@@ -38,6 +39,8 @@ from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.observation import ObservationBuilder
 from ..core.simulator import Simulator
+from ..planners.base import OnlinePlanner
+from ..planners.spec import FIELD, PlannerSpec, format_spec, parse_spec, planner_from_spec
 from .features import collate
 from .numpy_policy import NumpyPolicy
 
@@ -58,13 +61,13 @@ class RolloutTeacher:
 
     def __post_init__(self):
         if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
-            raise InputError("bc_teacher", f"{TEACHER_NAME}:k={self.k}", "k must be an integer >= 1")
+            raise InputError("k", self.k, "the rollout teacher's k must be an integer >= 1")
         if isinstance(self.min_prob, bool) or not isinstance(self.min_prob, (int, float)) \
                 or not 0.0 <= float(self.min_prob) < 1.0:
-            raise InputError("bc_teacher", f"{TEACHER_NAME}:min_prob={self.min_prob}", "min_prob must be in [0, 1)")
+            raise InputError("min_prob", self.min_prob, "the rollout teacher's min_prob must be a number in [0, 1)")
         if isinstance(self.boost, bool) or not isinstance(self.boost, (int, float)) \
                 or not 1.0 <= float(self.boost) < 1e6:
-            raise InputError("bc_teacher", f"{TEACHER_NAME}:boost={self.boost}", "boost must be a number >= 1")
+            raise InputError("boost", self.boost, "the rollout teacher's boost must be a number >= 1")
 
     def candidates(self, logits: np.ndarray, mask: np.ndarray) -> list[int]:
         """Legal actions, most probable first (ties: lower index, as ``argmax``), at most k."""
@@ -101,24 +104,36 @@ class RolloutTeacher:
         return best, {"rollouts": len(cands), "changed": best != cands[0]}
 
 
-def parse_teacher(spec: str) -> RolloutTeacher | None:
-    """``rollout`` or ``rollout:k=3,min_prob=0.02,boost=5`` -> RolloutTeacher; any other spec -> None."""
-    spec = str(spec)
-    name, _, opts = spec.partition(":")
-    if name.partition("@")[0] != TEACHER_NAME:
+def rollout_teacher(spec: str | PlannerSpec) -> RolloutTeacher | None:
+    """The ``RolloutTeacher`` of the planner spec ``rollout[:k=K,min_prob=P,boost=B]``; None
+    for a spec of another name (a planner teacher: ``planner_teacher``)."""
+    spec = parse_spec(spec)
+    if spec.name != TEACHER_NAME:
         return None
-    if "@" in spec:
-        raise InputError("bc_teacher", spec, "a plan cache is for offline teachers only")
-    kw: dict[str, Any] = {}
-    for pair in filter(None, opts.split(",")):
-        key, eq, raw = pair.partition("=")
-        if not eq or key not in ("k", "min_prob", "boost"):
-            raise InputError("bc_teacher", spec, "expected rollout or rollout:k=K,min_prob=P,boost=B")
-        try:
-            kw[key] = int(raw) if key == "k" else float(raw)
-        except ValueError:
-            raise InputError("bc_teacher", spec, f"{key}={raw!r} is not a number") from None
-    return RolloutTeacher(**kw)
+    if spec.inner is not None:
+        raise InputError(FIELD, format_spec(spec), f"{TEACHER_NAME} wraps nothing: rollout:k=K,min_prob=P,boost=B")
+    for key, value in spec.options.items():
+        if key not in ("k", "min_prob", "boost"):
+            raise InputError(key, value, "unknown option of the rollout teacher; known: k, min_prob, boost")
+    return RolloutTeacher(**spec.options)
+
+
+def planner_teacher(spec: str | PlannerSpec) -> OnlinePlanner:
+    """The imitation teacher of a planner spec: an online planner (``greedy``, ``policy:...``,
+    or an offline planner's plan followed under the online rules, ``online:ga:n_gen=10``,
+    ``online:cache=DIR:ga:n_gen=10`` with a plan cache)."""
+    planner = planner_from_spec(spec)
+    if planner.kind != "online":
+        text = format_spec(spec)
+        raise InputError(FIELD, text, f"a teacher acts online: follow an offline planner's plan with online:{text}")
+    return planner
+
+
+def check_teacher(spec: str) -> None:
+    """Fail now, with one line, on a teacher spec that ``rollout_teacher`` or
+    ``planner_teacher`` would refuse later."""
+    if rollout_teacher(spec) is None:
+        planner_teacher(spec)
 
 
 def greedy_step(sim: Simulator, builders: list[ObservationBuilder], h: np.ndarray, c: np.ndarray,

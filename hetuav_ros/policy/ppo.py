@@ -62,6 +62,7 @@ from ..core.generator import SCENARIOS
 from ..core.testsets import TRAINING_SEED_LIMIT
 from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from .features import widen_input_weights
+from .improve import check_teacher
 from .network import ActorCritic, model_weights
 from .rollout import Episode, RolloutWorker, worker_main
 from .spec import ModelConfig
@@ -118,11 +119,11 @@ class TrainConfig:
     eval_episodes: int = _f(16, "validation episodes per scenario (training seeds 900000+k, never test seeds)")
     bc_updates: int = _f(0, "imitation warm start: rounds of teacher data (buffer_size decisions each)")
     bc_epochs: int = _f(4, "passes over each imitation round")
-    bc_teacher: str = _f("greedy", "planner imitated in the warm start: NAME or NAME:KEY=VALUE,... (an offline "
-                                   "planner, e.g. ga:n_gen=10, has its plan followed under the online rules), "
-                                   "optionally @DIR: a cache of its plans (ga:n_gen=10@runs/plans); or "
-                                   "rollout:k=K,min_prob=P,boost=B: the current policy improved by playing out its top-k "
-                                   "actions greedily (policy.improve)")
+    bc_teacher: str = _f("greedy", "teacher imitated in the warm start, a planner spec NAME[:KEY=VALUE,...]: an "
+                                   "online planner (greedy, policy:...), an offline planner's plan followed under "
+                                   "the online rules (online:ga:n_gen=10; online:cache=DIR:ga:n_gen=10 keeps its "
+                                   "plans in DIR), or rollout:k=K,min_prob=P,boost=B: the current policy improved "
+                                   "by playing out its top-k actions greedily (policy.improve)")
     bc_beta: float = _f(1.0, "imitation rounds: probability that a decision executes the teacher's action; "
                              "otherwise the policy's own sampled action is executed and the teacher's is still "
                              "the label (DAgger); 1 = plain behaviour cloning")
@@ -155,11 +156,8 @@ class TrainConfig:
         if not 0.0 <= self.bc_beta <= 1.0:
             raise InputError("--bc-beta", self.bc_beta, "a probability: must be in [0, 1]")
         if self.bc_updates > 0:
-            from ..planners.base import make_teacher
-            from .improve import parse_teacher
             try:  # a bad teacher fails here, not after the first rollout
-                if parse_teacher(self.bc_teacher) is None:
-                    make_teacher(self.bc_teacher)
+                check_teacher(self.bc_teacher)
             except InputError as e:
                 raise InputError("--bc-teacher", self.bc_teacher, str(e)) from None
         try:  # bad model dimensions fail here, before the run folder is made

@@ -18,8 +18,8 @@ look-ahead (``improve.RolloutTeacher``: its top-k actions each played out greedi
 end, the best kept), for approximate policy iteration.
 
 ``teacher="greedy"`` takes the greedy planner's actions instead (imitation warm start);
-an offline planner (``teacher="ga:n_gen=10"``) has its plan followed under the online rules
-(``planners.base.PlanTeacher``). The policy still runs, so values and states are recorded
+``teacher="online:ga:n_gen=10"`` follows an offline planner's plan under the online rules
+(``planners.base.PlanTeacher``); any planner spec of an online planner works. The policy still runs, so values and states are recorded
 the same way. With ``teacher_p`` < 1 (DAgger, Ross et al. 2011) each decision executes the
 teacher's action only with that probability and the policy's own sampled action otherwise;
 the teacher's action is recorded as the label either way, so the policy learns what the
@@ -38,6 +38,7 @@ from ..core.config import SimConfig
 from ..core.generator import generate_scenario
 from ..core.testsets import TRAINING_SEED_LIMIT
 from .features import Frame, collate
+from .improve import planner_teacher, rollout_teacher
 from .numpy_policy import NumpyPolicy
 from .spec import ModelConfig
 
@@ -94,11 +95,10 @@ class RolloutWorker:
         self.policy: NumpyPolicy | None = None
         self._fixed: list[tuple[str, int]] | None = None
         self.teacher = teacher
-        """Teacher spec (``planners.base.make_teacher``, or ``improve.parse_teacher``'s
-        ``rollout:...``); each slot has its own planner teacher (a plan teacher holds the plan
+        """Teacher spec (a planner spec: ``improve.planner_teacher``, or the rollout teacher
+        ``rollout:...``, ``improve.rollout_teacher``); each slot has its own planner teacher (a plan teacher holds the plan
         of its slot's episode)."""
-        from .improve import parse_teacher
-        self.improver = parse_teacher(teacher) if teacher is not None else None
+        self.improver = rollout_teacher(teacher) if teacher is not None else None
         """The rollout teacher (the current policy improved by look-ahead), if that is the spec."""
 
     def set_weights(self, weights: dict[str, np.ndarray]) -> None:
@@ -131,8 +131,7 @@ class RolloutWorker:
         slot.h, slot.c = self.policy.initial_state(n)
         if self.teacher is not None and self.improver is None:
             if slot.teacher is None:
-                from ..planners.base import make_teacher
-                slot.teacher = make_teacher(self.teacher)
+                slot.teacher = planner_teacher(self.teacher)
             slot.teacher.reset(env.instance, seed)
 
     def collect(self, min_decisions: int, penalty: float, greedy: bool = False,

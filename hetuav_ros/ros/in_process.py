@@ -10,12 +10,12 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Callable
 
 from ..core.config import Perturbation, SimConfig
 from ..core.model import Instance
 from ..core.schedule import Schedule
-from ..planners import get_planner
+from ..planners.spec import planner_from_spec
 from ..transport.base import InProcessBus, Transport
 from .uav_agent import UavAgent
 from .world_agent import LOCKSTEP, WorldAgent
@@ -31,18 +31,19 @@ class MissionResult:
 
 
 def build_agents(instance: Instance, make_transport: Callable[[str], Transport], *, planner: str = "greedy",
-                 planner_options: dict[str, Any] | None = None, seed: int = 0, config: SimConfig | None = None,
+                 seed: int = 0, config: SimConfig | None = None,
                  perturbation: Perturbation | None = None, mode: str = LOCKSTEP, time_scale: float = 10.0,
                  run: str = "in-process", **world_options) -> tuple[WorldAgent, list[UavAgent]]:
-    """The world agent and one UAV agent per UAV, each on its own transport."""
+    """The world agent and one UAV agent per UAV, each on its own transport; ``planner``: a
+    planner spec (``policy:strategy=sample``)."""
     config = config or SimConfig()
-    probe = get_planner(planner, **(planner_options or {}))
+    probe = planner_from_spec(planner)
     info = {"name": probe.name, "kind": probe.kind, "settings": probe.settings()}
     world = WorldAgent(make_transport("world"), instance, run=run, seed=seed, config=config,
                        perturbation=perturbation, mode=mode, time_scale=time_scale, planner_info=info,
                        logger=logging.getLogger("hetuav.world"), **world_options)
     uavs = [UavAgent(make_transport(f"uav_{u}"), instance, u,
-                     probe if u == 0 else get_planner(planner, **(planner_options or {})),
+                     probe if u == 0 else planner_from_spec(planner),
                      run=run, seed=seed, config=config, logger=logging.getLogger(f"hetuav.uav_{u}"))
             for u in range(instance.n)]
     return world, uavs

@@ -129,7 +129,7 @@ class Swarm:
     """One mission's processes. Use as a context manager: leaving it always cleans up."""
 
     def __init__(self, out_dir: str | os.PathLike, instance_path: str | os.PathLike, n: int, *, run_id: str,
-                 seed: int = 0, planner: str = "greedy", planner_options: dict | None = None,
+                 seed: int = 0, planner: str = "greedy",
                  sim_config: dict | None = None, perturbation: dict | None = None, time_mode: str = "lockstep",
                  time_scale: float = 10.0, kills: list[Kill] = (), record: str | None = None,
                  recording_id: str = "", domain_id: int | None = None, log_level: str = "info",
@@ -168,7 +168,7 @@ class Swarm:
         self.record, self.recording_id = record, recording_id
         self.echo_status = echo_status
         common = {"run_id": run_id, "instance": str(self.instance_path), "seed": int(seed),
-                  "planner": planner, "planner_options": json.dumps(planner_options or {}),
+                  "planner": planner,
                   "sim_config": json.dumps(sim_config or {}), "recording_id": recording_id or "",
                   "log_level": log_level}
         self.uav_params = common

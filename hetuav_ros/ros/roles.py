@@ -18,6 +18,7 @@ from typing import Any, Callable
 from ..core.errors import HetuavError
 from ..core.schedule import write_atomic
 from ..core.validate import validate_schedule
+from ..planners.spec import format_spec, parse_spec, planner_from_spec
 from ..transport.base import TOPIC_WORLD, Transport
 from ..transport.dds import DEATH_GRACE_S
 from .common import STATUS_PREFIX, MissionSpec, parse_json_param, perturbation_from, run_loop, setup_logging
@@ -26,11 +27,11 @@ from .world_agent import FREE, LOCKSTEP, WorldAgent
 
 UAV_PARAMETERS: dict[str, Any] = {
     "uav": -1, "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "planner": "greedy",
-    "planner_options": "{}", "sim_config": "{}", "record": "", "recording_id": "", "log_level": "info"}
+    "sim_config": "{}", "record": "", "recording_id": "", "log_level": "info"}
 """A UAV process's parameters and their defaults (meanings: ``uav_node``'s docstring)."""
 WORLD_PARAMETERS: dict[str, Any] = {
     "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "sim_config": "{}",
-    "perturbation": "{}", "time_mode": LOCKSTEP, "time_scale": 10.0, "planner": "greedy", "planner_options": "{}",
+    "perturbation": "{}", "time_mode": LOCKSTEP, "time_scale": 10.0, "planner": "greedy",
     "output_dir": "", "record": "", "recording_id": "", "discovery_timeout": 120.0, "decision_timeout": 10.0,
     "death_grace": DEATH_GRACE_S, "status": False, "log_level": "info"}
 """The world process's parameters and their defaults (meanings: ``world_sim``'s docstring)."""
@@ -68,9 +69,7 @@ class UavRole:
         self.log = setup_logging(f"uav_{p['uav']}", p["log_level"])
         spec = _spec(p)
         instance = spec.instance()
-        from ..planners import get_planner
-
-        planner = get_planner(p["planner"], **parse_json_param("planner_options", p["planner_options"]))
+        planner = planner_from_spec(p["planner"])  # a planner spec: policy:strategy=sample
         self.recorder = None
         if p["record"]:
             from ..viz.recording import MissionRecorder
@@ -111,8 +110,9 @@ class WorldRole:
             from ..viz.recording import MissionRecorder
 
             self.recorder = MissionRecorder(p["record"], recording_id=p["recording_id"] or None, role="world")
-        planner_info = {"name": p["planner"], "kind": "online",
-                        "settings": parse_json_param("planner_options", p["planner_options"])}
+        planner = parse_spec(p["planner"])  # the UAVs' planner spec, recorded in the schedule
+        planner_info = {"name": planner.names, "kind": "online", "spec": format_spec(planner),
+                        "settings": dict(planner.innermost.options)}
         self.transport = transport
         self.last_status = 0.0
         self.agent = WorldAgent(

@@ -16,8 +16,8 @@ instance       string   instance file (or ``scenario`` + ``instance_seed``)
 scenario       string   S1..S4: generate the instance instead
 instance_seed  int      seed of the generated instance (default 0)
 seed           int      episode seed (planner randomness; must equal the world's)
-planner        string   online planner: ``policy`` or ``greedy`` (default greedy)
-planner_options string  JSON object of planner options, e.g. ``{"strategy": "sample"}``
+planner        string   online planner spec (``planners/spec.py``): ``greedy`` (default),
+                        ``policy``, ``policy:strategy=sample,n_samples=5``
 sim_config     string   JSON object of SimConfig fields that differ from the defaults
 record         string   Rerun part file for this UAV's decisions ("" = none)
 recording_id   string   the mission's recording id (with ``record``)

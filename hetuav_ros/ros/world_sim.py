@@ -19,8 +19,7 @@ sim_config         string   JSON object of SimConfig fields that differ from the
 perturbation       string   JSON object of Perturbation fields (failure_prob, ...)
 time_mode          string   ``lockstep`` (deterministic) or ``free`` (paced by wall time)
 time_scale         double   free mode: simulation time units per wall second (default 10)
-planner            string   the UAVs' planner name, recorded in the schedule (default greedy)
-planner_options    string   JSON object, recorded in the schedule
+planner            string   the UAVs' planner spec, recorded in the schedule (default greedy)
 output_dir         string   where schedule.json and metrics.json go ("" = nowhere)
 record             string   Rerun part file of the world ("" = none)
 recording_id       string   the mission's recording id
