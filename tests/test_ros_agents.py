@@ -119,9 +119,9 @@ def test_every_uav_view_equals_the_simulators_view(monkeypatch):
 
     inst = generate_scenario("S2", 1)
     sims, checked = [], []
-    real = in_process.get_planner
-    monkeypatch.setattr(in_process, "get_planner", lambda name, **kw: ViewChecker(sims, checked) if name == "check"
-                        else real(name, **kw))
+    real = in_process.planner_from_spec
+    monkeypatch.setattr(in_process, "planner_from_spec", lambda spec: ViewChecker(sims, checked) if spec == "check"
+                        else real(spec))
     from hetuav_ros.ros import world_agent
     real_sim = world_agent.Simulator
 
