@@ -201,7 +201,7 @@ _BUILTIN = {
     # dependencies (ortools, torch, ...) load only when that planner is asked for)
     "random": "simple", "greedy": "simple", "earliest": "simple",
     "dispatch": "decoding", "ga": "ga", "pso": "pso", "ha": "hungarian", "mmfa": "mmfa", "cbba": "cbba", "cpsat": "cpsat",
-    "policy": "policy",
+    "policy": "policy", "lookahead": "lookahead",
 }
 
 

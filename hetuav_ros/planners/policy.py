@@ -119,16 +119,40 @@ class PolicyPlanner(OnlinePlanner):
             lg, v, (h1, c1) = self._torch_model(to_torch(batch), (torch.from_numpy(h), torch.from_numpy(c)))
         return lg[:, 0].numpy(), v[:, 0].numpy(), (h1.numpy(), c1.numpy())
 
-    def decide(self, view: UavView) -> int:
+    def _step(self, view: UavView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One decision's forward pass for UAV ``view.uav``: advances its window and LSTM state;
+        returns (logits (p+1,), h1 (1, d), c1 (1, d))."""
         if view.instance is not self.instance:  # decide() without reset(): a new episode
             self.reset(view.instance, 0)
         u = int(view.uav)
-        inst = self.instance
         obs = self.builders[u].build(view)
-        frame = self.cfg.frame(obs, u, inst)
+        frame = self.cfg.frame(obs, u, self.instance)
         logits, _, (h1, c1) = self._forward(collate([frame]), self.h[u:u + 1], self.c[u:u + 1])
         self.h[u], self.c[u] = h1[0], c1[0]
-        logits = logits[0]
+        return logits[0], h1, c1
+
+    def step(self, view: UavView) -> np.ndarray:
+        """UAV ``view.uav``'s action probabilities (p+1,) at this decision (0 where illegal);
+        advances its state as ``decide`` does (a caller that decides otherwise, e.g. the
+        look-ahead, keeps the UAV's memory of what it saw)."""
+        logits, _, _ = self._step(view)
+        return _p(softmax(logits[None])[0])
+
+    def fork_for(self, u: int) -> "PolicyPlanner":
+        """A copy that decides for every UAV of a play-out: UAV ``u`` continues from its own
+        window and LSTM state; every other UAV, whose state ``u`` cannot know, starts fresh."""
+        other = copy.copy(self)
+        h, c = self.net.initial_state(self.instance.n)
+        h[u], c[u] = self.h[u], self.c[u]
+        other.h, other.c = h, c
+        other.builders = [copy.copy(self.builders[u]) if w == u else
+                          ObservationBuilder(self.instance, self.cfg.window, self.cfg.time_scale)
+                          for w in range(self.instance.n)]
+        return other
+
+    def decide(self, view: UavView) -> int:
+        logits, h1, c1 = self._step(view)
+        u = int(view.uav)
         if self.strategy == "greedy":
             a = int(np.argmax(logits))
         elif self.strategy == "boltzmann":

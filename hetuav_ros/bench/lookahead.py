@@ -1,0 +1,120 @@
+"""Measurements of the look-ahead planner: decision cost, makespan against budget, ablation.
+
+``scripts/bench_lookahead.py`` is the entry point. Every figure is measured side by side in
+one run on one machine (absolute times on these machines vary several-fold between days):
+
+- ``cost``: the CPU time of each decision (``time.process_time``: every thread of the
+  process; the planner starts no other process) of each planner spec on the same episodes,
+  mean and p95, and the ratio of each to the first spec (the policy's greedy decision).
+- ``budget``: mean makespan of ``lookahead:budget=B`` for each B, per scenario, and a plot.
+- ``ablation``: the same episodes under several specs (policy prior and base against a
+  uniform prior and a heuristic base at the same budget).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..core.testsets import make_testset_instance, testset_name
+from ..core.view import UavView
+from ..planners.base import OnlinePlanner, run_episode
+from ..planners.spec import planner_from_spec
+
+
+class TimedPlanner(OnlinePlanner):
+    """Wraps an online planner and records the CPU seconds of each of its decisions."""
+
+    def __init__(self, inner: OnlinePlanner):
+        self.inner, self.name, self.kind = inner, inner.name, inner.kind
+        self.cpu: list[float] = []
+
+    def settings(self):
+        return self.inner.settings()
+
+    def reset(self, instance, seed):
+        self.inner.reset(instance, seed)
+
+    def decide(self, view: UavView) -> int:
+        t0 = time.process_time()
+        a = self.inner.decide(view)
+        self.cpu.append(time.process_time() - t0)
+        return a
+
+
+@dataclass
+class SpecRuns:
+    spec: str
+    makespan: list[float] = field(default_factory=list)
+    success: list[float] = field(default_factory=list)
+    decision_cpu: list[float] = field(default_factory=list)
+    """CPU seconds of every decision, all episodes."""
+
+    def row(self) -> dict:
+        cpu = np.asarray(self.decision_cpu) * 1e3
+        return {"spec": self.spec, "episodes": len(self.makespan), "makespan": float(np.mean(self.makespan)),
+                "success": float(np.mean(self.success)), "decisions": int(cpu.size),
+                "cpu_ms_mean": float(cpu.mean()), "cpu_ms_p95": float(np.percentile(cpu, 95))}
+
+
+def run_specs(scenario: str, instances: Sequence[int], specs: Sequence[str], seed: int = 0,
+              progress=None) -> list[SpecRuns]:
+    """Each spec on each instance of ``scenario``'s test set (episode seed ``seed``), the
+    specs alternating instance by instance so that machine load hits them alike."""
+    out = [SpecRuns(s) for s in specs]
+    for k in instances:
+        inst = make_testset_instance(scenario, k)
+        for runs in out:
+            timed = TimedPlanner(planner_from_spec(runs.spec))
+            s = run_episode(inst, timed, seed=seed)
+            runs.makespan.append(float(s.metrics["makespan"]))
+            runs.success.append(float(s.metrics["success_rate"]))
+            runs.decision_cpu.extend(timed.cpu)
+            if progress is not None:
+                progress(f"{testset_name(scenario, k)} {runs.spec}: makespan {s.metrics['makespan']:.2f}")
+    return out
+
+
+def cost_table(rows: list[dict]) -> str:
+    """Markdown: per spec, episodes, mean makespan, decisions, CPU per decision (mean, p95)
+    and both as a ratio to the first row's."""
+    ref = rows[0]
+    lines = ["| spec | episodes | mean makespan | decisions | CPU/decision mean [ms] | p95 [ms] | "
+             "mean / first | p95 / first |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| `{r['spec']}` | {r['episodes']} | {r['makespan']:.2f} | {r['decisions']} | "
+                     f"{r['cpu_ms_mean']:.2f} | {r['cpu_ms_p95']:.2f} | "
+                     f"{r['cpu_ms_mean'] / ref['cpu_ms_mean']:.1f}x | {r['cpu_ms_p95'] / ref['cpu_ms_p95']:.1f}x |")
+    return "\n".join(lines)
+
+
+def plot_budget(results: dict[str, dict[int, float]], path: Path) -> None:
+    """Mean makespan against budget (log x), one line per scenario."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for scenario, by_budget in sorted(results.items()):
+        b = sorted(by_budget)
+        ax.plot(b, [by_budget[x] for x in b], marker="o", label=scenario)
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("budget (play-outs per decision)")
+    ax.set_ylabel("mean makespan")
+    ax.set_title("lookahead: mean makespan against budget")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_json(path: Path, data) -> None:
+    from ..core.atomic import write_text_atomic
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(data, indent=1))

@@ -1,0 +1,189 @@
+"""``lookahead``: decision-time search in every UAV (rollout on the UAV's own model of the world).
+
+Each UAV, at each of its decisions, does what Bertsekas' rollout does, decentralised in the
+style of Dec-MCTS (each robot searches over its own actions with a model of the others'
+intentions built from what they broadcast):
+
+1. **Model.** ``Simulator.from_view(view)``: the world as the deciding UAV knows it (its
+   ``UavView``: positions, states, targets and pre-locks, remaining flights and executions,
+   countdown deadlines, task states and remaining requirements, the gathering history). No
+   simulator handle is ever given to the planner; the view is all it reads, so a UAV node
+   (``Belief.view()``) and the simulator (``Simulator.view()``) get the same decision from
+   the same view. Speeds and durations are nominal; hidden tasks are not in the model.
+2. **Candidates.** The legal actions, ordered by the prior: ``base`` (the base policy's own
+   choice first, then the rest by flight time), ``policy`` (the learned policy's
+   probabilities for this UAV, from its own LSTM state and window) or ``uniform`` (a seeded
+   shuffle, the base's choice still first). The first ``budget`` are searched.
+3. **Play-outs.** Each candidate is applied in a fork of the model and the mission is played
+   to its end with the base policy deciding for every UAV, the deciding one included:
+   ``earliest`` (``planners.simple.EarliestStartPlanner``: the task whose coalition it
+   expects to start first), ``greedy`` (``GreedyPlanner``: join-first nearest task) or ``policy`` (the
+   learned policy; the deciding UAV continues from its own LSTM state and window, the
+   others, whose states it cannot know, from fresh ones). The others' future choices are
+   thus predicted by the base policy.
+4. **Choice.** The lowest play-out cost: the model's makespan plus ``t_limit`` per task left
+   undone; ties go to the lower sum of task completion times (a schedule that finishes its
+   other tasks earlier), then to the earlier candidate (the prior's order, so the base's own
+   choice wins a tie). With the base's action among the candidates and an exact model this
+   is never worse than the base policy (the rollout's cost improvement property).
+
+Options (planner spec ``lookahead:budget=16,base=earliest,...``):
+
+- ``budget``: play-outs per decision (int >= 0; default 16). 0 or 1: the base policy's
+  action, no search. A decision with one legal action costs nothing.
+- ``base``: ``earliest`` (default), ``greedy`` or ``policy``.
+- ``prior``: ``base`` (default), ``policy`` or ``uniform``.
+- ``path``: the policy file for ``base=policy`` or ``prior=policy`` (default the shipped one).
+- ``seed``: extra seed of the ``uniform`` prior (mixed with the episode seed and the UAV id).
+- ``time_limit``: opt-in wall-clock cap per decision in seconds (default None: off). Once
+  it is passed no further candidate is played out; results then depend on the machine, and
+  a lockstep swarm no longer reproduces ``run_episode`` exactly.
+
+State: every UAV's state (its policy LSTM state and window, its decision count) is kept per
+UAV id and read only at that UAV's decisions, so one planner object deciding for a whole
+fleet in-process decides exactly as one object per UAV node.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from ..core.config import SimConfig
+from ..core.errors import InputError
+from ..core.model import Instance
+from ..core.simulator import Simulator
+from ..core.view import DONE, TASK_FAILED, UavView
+from .base import OnlinePlanner, register
+from .policy import PolicyPlanner
+from .simple import EarliestStartPlanner, GreedyPlanner
+
+BASES = ("greedy", "earliest", "policy")
+PRIORS = ("base", "policy", "uniform")
+
+
+@register("lookahead")
+class LookaheadPlanner(OnlinePlanner):
+    name = "lookahead"
+
+    def __init__(self, budget: int = 16, base: str = "earliest", prior: str = "base", path: str | None = None,
+                 seed: int = 0, time_limit: float | None = None):
+        if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
+            raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
+        if base not in BASES:
+            raise InputError("base", base, f"must be one of {', '.join(BASES)}")
+        if prior not in PRIORS:
+            raise InputError("prior", prior, f"must be one of {', '.join(PRIORS)}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise InputError("seed", seed, "must be an integer")
+        if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float))
+                                       or not math.isfinite(time_limit) or time_limit <= 0):
+            raise InputError("time_limit", time_limit, "must be a finite number of seconds > 0, or omitted")
+        self.budget, self.base, self.prior = int(budget), base, prior
+        self.seed, self.time_limit = int(seed), time_limit
+        self.path = path
+        self.config = SimConfig()
+        """The rules the model plays by: the paper's (CCT on, its parameters)."""
+        self.rule = EarliestStartPlanner() if base == "earliest" else GreedyPlanner()
+        """The rule-based base policy (stateless; unused with ``base=policy``)."""
+        self.policy = PolicyPlanner(path=path) if "policy" in (base, prior) else None
+        """The learned policy: its per-UAV rows hold each UAV's OWN LSTM state and window."""
+        self.instance: Instance | None = None
+        self.episode_seed = 0
+        self.decisions: dict[int, int] = {}
+        """Decisions taken so far, per UAV id."""
+        self.playouts = 0
+        """Play-outs run in this episode (all UAVs)."""
+
+    def settings(self) -> dict[str, Any]:
+        s: dict[str, Any] = {"budget": self.budget, "base": self.base, "prior": self.prior}
+        if self.policy is not None:
+            s["path"] = str(self.policy.path)
+        if self.prior == "uniform":
+            s["seed"] = self.seed
+        if self.time_limit is not None:
+            s["time_limit"] = self.time_limit
+        return s
+
+    def reset(self, instance: Instance, seed: int) -> None:
+        self.instance, self.episode_seed = instance, int(seed)
+        self.decisions = {}
+        self.playouts = 0
+        self.rule.reset(instance, seed)
+        if self.policy is not None:
+            self.policy.reset(instance, seed)
+
+    # ------------------------------------------------------------------ one decision
+    def decide(self, view: UavView) -> int:
+        if view.instance is not self.instance:  # decide() without reset(): a new episode
+            self.reset(view.instance, 0)
+        u = int(view.uav)
+        k = self.decisions.get(u, 0)
+        self.decisions[u] = k + 1
+        probs = self._own_policy_step(view)
+        legal = np.flatnonzero(view.mask)
+        if legal.size == 1:
+            return int(legal[0])
+        base_action = self._base_action(view, probs)
+        if self.budget <= 1:
+            return base_action
+        cands = self._candidates(view, legal, base_action, probs, k)[:self.budget]
+        t_stop = None if self.time_limit is None else time.monotonic() + self.time_limit
+        model = Simulator.from_view(view, self.config)
+        best, best_key = base_action, None
+        for i, a in enumerate(cands):
+            if i and t_stop is not None and time.monotonic() > t_stop:
+                break
+            key = (*self._playout(model, u, int(a)), i)
+            if best_key is None or key < best_key:
+                best, best_key = int(a), key
+        return best
+
+    def _own_policy_step(self, view: UavView) -> np.ndarray | None:
+        """Advance this UAV's own LSTM state and window (as the policy planner does at each of
+        its decisions) and return its action probabilities, or None without a policy."""
+        if self.policy is None:
+            return None
+        return self.policy.step(view)
+
+    def _base_action(self, view: UavView, probs: np.ndarray | None) -> int:
+        if self.base == "policy":
+            return int(np.argmax(probs))
+        return self.rule.decide(view)
+
+    def _candidates(self, view: UavView, legal: np.ndarray, base_action: int, probs: np.ndarray | None,
+                    k: int) -> list[int]:
+        """Legal actions in the prior's order, the base's action first."""
+        if self.prior == "policy":
+            order = sorted(legal.tolist(), key=lambda a: (-float(probs[a]), a))
+        elif self.prior == "uniform":
+            rng = np.random.default_rng(np.random.SeedSequence([self.episode_seed, self.seed, int(view.uav), k, 4099]))
+            order = rng.permutation(legal).tolist()
+        else:
+            ft = view.flight_times()
+            order = sorted(legal.tolist(), key=lambda a: (float(ft[a]), a))
+        return [base_action] + [a for a in order if a != base_action]
+
+    # ------------------------------------------------------------------ play-outs
+    def _playout(self, model: Simulator, u: int, action: int) -> tuple[float, float]:
+        """(cost, sum of task completion times) of ``action`` followed by the base policy."""
+        self.playouts += 1
+        sim = model.fork()
+        sim.act(action)
+        actor = self._playout_actor(u)
+        while not sim.done:
+            sim.act(actor.decide(sim.view()))
+        undone = int(np.sum((sim.task_status != DONE) & (sim.task_status != TASK_FAILED)))
+        cost = float(sim.end_time) + sim.t_limit * undone
+        finish = sum(r[-1].end for r in sim.runs if r)
+        # rounded: float noise in the last digits must not decide between equal schedules
+        return round(cost, 9), round(float(finish), 9)
+
+    def _playout_actor(self, u: int) -> OnlinePlanner:
+        if self.base != "policy":
+            return self.rule
+        return self.policy.fork_for(u)

@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""The look-ahead planner's measurements (the loops live in ``hetuav_ros.bench.lookahead``).
+
+    # decision cost, side by side: the policy's greedy decision, then the look-ahead's
+    python3 scripts/bench_lookahead.py cost --scenario S2 --instances 0-9 \\
+        --specs policy lookahead --out out/la-cost-S2
+    # mean makespan against budget, and its plot
+    python3 scripts/bench_lookahead.py budget --scenarios S1 S2 --instances 0-9 \\
+        --budgets 1 4 16 64 256 --out out/la-budget
+    # ablation: the learned policy's share (same budget, same episodes)
+    python3 scripts/bench_lookahead.py cost --scenario S2 --instances 0-9 --specs \\
+        lookahead:budget=4,base=policy,prior=policy lookahead:budget=4,base=earliest,prior=uniform \\
+        --out out/la-ablation
+
+Each writes ``results.json`` and ``summary.md`` (with the machine line) into ``--out``;
+``budget`` also ``budget.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hetuav_ros.bench.lookahead import cost_table, plot_budget, run_specs, write_json
+from hetuav_ros.bench.machine import machine_line
+from hetuav_ros.core.atomic import write_text_atomic
+from hetuav_ros.core.errors import HetuavError
+
+
+def instance_range(text: str) -> list[int]:
+    a, _, b = text.partition("-")
+    try:
+        lo, hi = int(a), int(b or a)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--instances = {text!r}: expected K or K-L, e.g. 0-9") from None
+    if not 0 <= lo <= hi <= 49:
+        raise argparse.ArgumentTypeError(f"--instances = {text!r}: instances are 0..49, first <= last")
+    return list(range(lo, hi + 1))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="what", required=True)
+    c = sub.add_parser("cost", help="CPU per decision and mean makespan of several specs, side by side")
+    c.add_argument("--scenario", default="S2")
+    c.add_argument("--specs", nargs="+", default=["policy", "lookahead"])
+    b = sub.add_parser("budget", help="mean makespan of lookahead against its budget")
+    b.add_argument("--scenarios", nargs="+", default=["S1", "S2"])
+    b.add_argument("--budgets", nargs="+", type=int, default=[1, 4, 16, 64, 256])
+    b.add_argument("--spec", default="lookahead", help="the spec whose budget varies (default lookahead)")
+    for p in (c, b):
+        p.add_argument("--instances", type=instance_range, default=instance_range("0-9"))
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    head = f"Machine: {machine_line()}\n\nCommand: `python3 scripts/bench_lookahead.py {' '.join(argv or sys.argv[1:])}`\n\n"
+    try:
+        if args.what == "cost":
+            rows = [r.row() for r in run_specs(args.scenario, args.instances, args.specs, args.seed, progress)]
+            write_json(args.out / "results.json", rows)
+            text = head + f"{args.scenario}, instances {args.instances[0]}-{args.instances[-1]}:\n\n" + cost_table(rows)
+        else:
+            sep = "," if ":" in args.spec else ":"
+            specs = [f"{args.spec}{sep}budget={k}" for k in args.budgets]
+            results, rows = {}, []
+            for s in args.scenarios:
+                runs = run_specs(s, args.instances, specs, args.seed, progress)
+                results[s] = {k: float(sum(r.makespan) / len(r.makespan)) for k, r in zip(args.budgets, runs)}
+                rows += [{"scenario": s, **r.row()} for r in runs]
+            write_json(args.out / "results.json", rows)
+            plot_budget(results, args.out / "budget.png")
+            text = head + "\n\n".join(f"{s}:\n\n" + cost_table([r for r in rows if r["scenario"] == s])
+                                      for s in args.scenarios)
+        write_text_atomic(args.out / "summary.md", text + "\n")
+        print(text)
+    except HetuavError as e:
+        print(f"bench_lookahead: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,232 @@
+"""The look-ahead planner: its model of the world (``Simulator.from_view``), its search, its options."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hetuav_ros.core.errors import InputError
+from hetuav_ros.core.generator import generate_scenario
+from hetuav_ros.core.model import Instance, Task, UavType
+from hetuav_ros.core.simulator import Simulator
+from hetuav_ros.core.validate import validate_schedule
+from hetuav_ros.core.view import DONE, FLYING, NO_TARGET, OPEN
+from hetuav_ros.planners import get_planner, run_episode
+from hetuav_ros.planners.lookahead import LookaheadPlanner
+from hetuav_ros.planners.spec import planner_from_spec
+from hetuav_ros.ros.in_process import run_mission
+
+
+def line_of_three() -> Instance:
+    """One UAV on a line, 1 time unit per 0.1 of distance, at 0 (x = 0.4); unit tasks at
+    +1, -2 and +4.5 time units from it (one skill, duration 1).
+
+    Nearest first goes 0 -> 1 -> -2 -> 4.5 -> 0: flights 1 + 3 + 6.5 + 4.5 = 15, makespan 18.
+    Starting at -2 (0 -> -2 -> 1 -> 4.5 -> 0: 2 + 3 + 3.5 + 4.5 = 13) or at 4.5
+    (4.5 + 3.5 + 3 + 2 = 13) gives 16, the optimum (every tour covers [-2, 4.5] twice)."""
+    return Instance((UavType((1,), (0.4, 0.0), 0.1, 1),),
+                    (Task((0.5, 0.0), (1,), 1.0), Task((0.2, 0.0), (1,), 1.0), Task((0.85, 0.0), (1,), 1.0)),
+                    name="line")
+
+
+def views_of(inst: Instance, planner: str = "greedy", seed: int = 0):
+    """Every view of an episode of ``planner``, with the simulator that produced it."""
+    sim = Simulator(inst, seed=seed)
+    actor = get_planner(planner)
+    actor.reset(inst, seed)
+    while not sim.done:
+        v = sim.view()
+        yield sim, v
+        sim.act(actor.decide(v))
+
+
+def same_view(a, b) -> bool:
+    for f in dataclasses.fields(a):
+        if f.name == "instance":
+            continue
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if not np.allclose(np.asarray(x, dtype=float), np.asarray(y, dtype=float), atol=1e-9):
+            return False
+    return True
+
+
+def without_planner(schedule) -> dict:
+    d = schedule.to_dict()
+    d.pop("planner")
+    return d
+
+
+# ---------------------------------------------------------------- the model
+def test_the_model_of_a_view_shows_the_same_view():
+    checked = 0
+    for sim, v in views_of(generate_scenario("S2", 3)):
+        assert same_view(Simulator.from_view(v).view(), v)
+        checked += 1
+    assert checked > 40
+
+
+def test_a_play_out_on_the_model_equals_the_play_out_on_the_world():
+    """Exact where the order of the UAVs that decide at the same instant is not a guess
+    (the model lets them decide by id; the world in its seeded order)."""
+    greedy = get_planner("greedy")
+
+    def play(s):
+        while not s.done:
+            s.act(greedy.decide(s.view()))
+        return s.end_time
+
+    compared = 0
+    for sim, v in views_of(generate_scenario("S1", 4)):
+        if len(sim.pending) > 1:
+            continue
+        model = Simulator.from_view(v)
+        for a in np.flatnonzero(v.mask):
+            w, m = sim.fork(), model.fork()
+            w.act(int(a))
+            m.act(int(a))
+            assert play(m) == pytest.approx(play(w), abs=1e-9)
+            compared += 1
+    assert compared > 30
+
+
+def test_the_model_never_touches_the_world():
+    sim = Simulator(generate_scenario("S1", 1), seed=0)
+    before = sim.fork()
+    LookaheadPlanner(budget=8).decide(sim.view())
+    assert same_view(sim.view(), before.view()) and sim.decisions == before.decisions
+
+
+# ---------------------------------------------------------------- the search
+@pytest.mark.parametrize("base", ["greedy", "earliest"])
+def test_search_finds_the_tour_nearest_first_misses(base):
+    inst = line_of_three()
+    plain = run_episode(inst, get_planner(base))
+    assert plain.metrics["makespan"] == pytest.approx(18.0)
+    searched = run_episode(inst, LookaheadPlanner(budget=3, base=base))
+    assert searched.metrics["makespan"] == pytest.approx(16.0)
+    assert validate_schedule(inst, searched) == []
+
+
+def test_the_first_decision_is_not_the_nearest_task():
+    inst = line_of_three()
+    v = Simulator(inst, seed=0).view()
+    assert get_planner("greedy").decide(v) == 1            # task 0, at distance 1
+    # both far ends first give 16; -2 first finishes the other tasks earlier (3, 7, 11.5)
+    assert LookaheadPlanner(budget=3, base="greedy").decide(v) == 2
+
+
+@pytest.mark.parametrize("budget", [0, 1])
+@pytest.mark.parametrize("base", ["greedy", "earliest"])
+def test_budget_0_or_1_is_the_base_policy(budget, base):
+    inst = generate_scenario("S2", 5)
+    ref = run_episode(inst, get_planner(base), seed=2)
+    got = run_episode(inst, LookaheadPlanner(budget=budget, base=base), seed=2)
+    assert without_planner(got) == without_planner(ref)
+
+
+def test_budget_1_with_the_policy_base_is_the_policy(policy_file):
+    inst = generate_scenario("S1", 2)
+    ref = run_episode(inst, get_planner("policy", path=str(policy_file)), seed=1)
+    got = run_episode(inst, LookaheadPlanner(budget=1, base="policy", path=str(policy_file)), seed=1)
+    assert without_planner(got) == without_planner(ref)
+
+
+def test_never_worse_than_its_base_here_and_better_somewhere():
+    diffs = []
+    for seed in range(3):
+        inst = generate_scenario("S1", 40 + seed)
+        base = run_episode(inst, get_planner("earliest")).metrics["makespan"]
+        got = run_episode(inst, LookaheadPlanner(budget=16)).metrics["makespan"]
+        diffs.append(got - base)
+    assert max(diffs) <= 1e-9 and min(diffs) < -0.5
+
+
+@pytest.mark.parametrize("prior", ["base", "uniform"])
+def test_seeds_reproduce(prior):
+    inst = generate_scenario("S1", 6)
+    a = run_episode(inst, LookaheadPlanner(budget=3, prior=prior, seed=4), seed=3)
+    b = run_episode(inst, LookaheadPlanner(budget=3, prior=prior, seed=4), seed=3)
+    assert without_planner(a) == without_planner(b)
+
+
+def test_the_policy_prior_and_base_run(policy_file):
+    inst = generate_scenario("S1", 7)
+    s = run_episode(inst, LookaheadPlanner(budget=3, base="policy", prior="policy", path=str(policy_file)))
+    assert s.metrics["success_rate"] == 1.0 and validate_schedule(inst, s) == []
+
+
+def test_a_stale_or_partial_view_still_gets_a_legal_decision():
+    rng = np.random.default_rng(0)
+    planner = LookaheadPlanner(budget=4)
+    decided = 0
+    for sim, v in views_of(generate_scenario("S2", 8)):
+        if decided >= 25:
+            break
+        stale = dataclasses.replace(
+            v, uav_deadline=None,                                   # countdowns not heard
+            uav_pos=v.uav_pos + rng.normal(0, 0.3, v.uav_pos.shape),  # old positions
+            uav_rem_flight=np.where(v.uav_state == FLYING, v.uav_rem_flight * 2, 0.0))
+        # a peer still shown on its way to a task that is done, another to an open one it left
+        others = [w for w in range(v.instance.n) if w != v.uav]
+        stale.uav_target = v.uav_target.copy()
+        done = np.flatnonzero(v.task_status == DONE)
+        if done.size:
+            stale.uav_target[others[0]] = int(done[0])
+        opened = np.flatnonzero(v.task_status == OPEN)
+        if opened.size:
+            stale.uav_target[others[1]] = int(opened[0])
+        a = planner.decide(stale)
+        assert stale.mask[a], (a, np.flatnonzero(stale.mask))
+        decided += 1
+    assert decided == 25
+
+
+# ---------------------------------------------------------------- decentralised, per-UAV state
+@pytest.mark.parametrize("spec", ["lookahead:budget=4", "lookahead:budget=3,prior=uniform,seed=2"])
+def test_a_lockstep_swarm_decides_as_run_episode(spec):
+    """One planner object per UAV agent, each deciding from its belief (broadcasts heard),
+    gives exactly the schedule of one object deciding for the fleet from the simulator."""
+    inst = generate_scenario("S1", 3)
+    ref = run_episode(inst, planner_from_spec(spec), seed=3)
+    res = run_mission(inst, planner=spec, seed=3)
+    assert res.outcome == "success"
+    assert without_planner(res.schedule) == without_planner(ref)
+
+
+def test_a_lockstep_swarm_with_the_policy_base_decides_as_run_episode(policy_file):
+    inst = generate_scenario("S1", 9)
+    spec = f"lookahead:budget=2,base=policy,prior=policy,path={policy_file}"
+    ref = run_episode(inst, planner_from_spec(spec), seed=0)
+    res = run_mission(inst, planner=spec, seed=0)
+    assert res.outcome == "success"
+    assert without_planner(res.schedule) == without_planner(ref)
+
+
+# ---------------------------------------------------------------- options
+@pytest.mark.parametrize("spec,key", [
+    ("lookahead:budget=-1", "budget"), ("lookahead:budget=2.5", "budget"), ("lookahead:budget=true", "budget"),
+    ("lookahead:base=ga", "base"), ("lookahead:prior=best", "prior"), ("lookahead:seed=x", "seed"),
+    ("lookahead:time_limit=0", "time_limit"), ("lookahead:depth=3", "depth"),
+])
+def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
+    with pytest.raises(InputError) as e:
+        planner_from_spec(spec)
+    assert key in str(e.value) and "\n" not in str(e.value)
+
+
+def test_settings_name_what_was_searched():
+    s = LookaheadPlanner(budget=8, prior="uniform", seed=3).settings()
+    assert s == {"budget": 8, "base": "earliest", "prior": "uniform", "seed": 3}
+    assert LookaheadPlanner().settings() == {"budget": 16, "base": "earliest", "prior": "base"}
+
+
+def test_a_decision_with_one_legal_action_plays_nothing_out():
+    inst = line_of_three()
+    planner = LookaheadPlanner(budget=16)
+    s = run_episode(inst, planner)
+    assert s.metrics["makespan"] == pytest.approx(16.0)
+    # 4 decisions: 3 legal, 2 legal, then 1 and the way home (1 each): 3 + 2 play-outs
+    assert s.outcome["decisions"] == 4 and planner.playouts == 5
+    assert NO_TARGET == -1
