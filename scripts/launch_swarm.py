@@ -15,7 +15,8 @@ multicast scouting off (--zenoh-router: through a router the launcher starts;
 --zenoh-connect: clients of routers started by hand, docs/ZENOH.md). mixed: the world and
 the UAVs not in --ros2-uavs on Zenoh, the others on ROS 2, and a bridge between. Writes
 into --output (default out/swarm/<instance>/): instance.json, schedule.json (validated),
-metrics.json (metrics, verdict, deployment measurements), logs/ (one log per process) and,
+metrics.json (metrics, verdict, deployment measurements, the UAVs' decision times
+in decision_timing_ms), logs/ (one log per process) and,
 with --record, the merged Rerun recording. Prints the metrics table.
 
 Exit status: 0 the mission is complete (every task done, or failed as uncoverable after
@@ -256,11 +257,19 @@ def print_report(summary: dict, out: Path, record: Path | None) -> None:
     print_metrics(summary["metrics"])
     dep = summary["deployment"]
     lat = dep["latency_free_to_received_ms"]
+    timing = summary.get("decision_timing_ms") or {}
+
+    def med_p95_max(x: dict | None) -> str:
+        return "-" if not x else " / ".join(format_number(x[k]) for k in ("median", "p95", "max")) + " ms"
+
     rows = [["discovery (all UAVs, full mesh)", f"{format_number(dep['discovery_s'])} s"],
             ["mission wall time", f"{format_number(dep['wall_s'])} s"],
             ["decisions (refused and retaken)", f"{dep['decisions']} ({dep['rejected_decisions']})"],
             ["free -> world received, median / p99", f"{format_number(lat['median'])} / {format_number(lat['p99'])} ms"],
             ["  the same after t = 0", f"{format_number(lat['after_start']['median'])} / {format_number(lat['after_start']['p99'])} ms"],
+            [f"decision in the UAV, wall, median / p95 / max ({timing.get('decisions', 0)})",
+             med_p95_max(timing.get("wall"))],
+            ["  the same, CPU", med_p95_max(timing.get("cpu"))],
             ["CCT deadlines agreeing / differing", f"{dep['cct']['agree']} / {dep['cct']['mismatch']}"],
             ["messages dropped", str(summary["messages"]["rejected_total"])]]
     for k in summary.get("kills", []):

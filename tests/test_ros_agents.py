@@ -84,6 +84,40 @@ def test_lockstep_reproduces_the_in_process_schedule(scenario, seed, pert, cfg):
         assert u.stats()["mission_cpu_s"] >= 0
 
 
+def test_the_uavs_decision_times_reach_the_launcher_pooled_over_every_decision(tmp_path):
+    """Each UAV writes its per-decision timing samples (``UavRole.write_stats``); the launcher
+    reads this run's files only (``Swarm.read_uav_stats``) and pools them, per decision, into
+    metrics.json's ``decision_timing_ms`` (view + decide, wall and CPU: median, p95, max)."""
+    import types
+
+    from hetuav_ros.ros.launch import Swarm
+    from hetuav_ros.ros.roles import UavRole
+    from hetuav_ros.ros.uav_agent import fleet_decision_timing
+
+    inst = generate_scenario("S1", 0)
+    res = run_mission(inst, planner="greedy", seed=0)
+    swarm = Swarm(tmp_path, tmp_path / "instance.json", inst.n, run_id="r1", domain_id=150)
+    swarm.logs.mkdir(parents=True)
+    for a in res.uavs[1:]:  # uav_0 "was killed": no file
+        UavRole.write_stats(types.SimpleNamespace(agent=a, run_id="r1", log=logging.getLogger("t")),
+                            str(swarm.stats_path(a.uav)))
+    other = json.loads(swarm.stats_path(1).read_text())
+    swarm.stats_path(0).write_text(json.dumps({**other, "uav": 0, "run_id": "an-older-run"}))
+    found = swarm.read_uav_stats()
+    assert sorted(found) == list(range(1, inst.n)) and found[2]["stats"]["decisions"] == res.uavs[2].decisions
+    timing = fleet_decision_timing({f"uav_{u}": d["samples_s"] for u, d in found.items()},
+                                   [f"uav_{u}" for u in range(inst.n)])
+    assert timing["uavs_missing"] == ["uav_0"] and timing["uavs_reporting"] == inst.n - 1
+    wall = [v + d for a in res.uavs[1:] for v, d in zip(a.timing.samples["view_wall"], a.timing.samples["decide_wall"])]
+    cpu = [v + d for a in res.uavs[1:] for v, d in zip(a.timing.samples["view_cpu"], a.timing.samples["decide_cpu"])]
+    assert timing["decisions"] == len(wall) == sum(a.decisions for a in res.uavs[1:]) > 0
+    for key, xs in (("wall", wall), ("cpu", cpu)):
+        assert timing[key] == {"median": round(1e3 * float(np.median(xs)), 3),
+                               "p95": round(1e3 * float(np.percentile(xs, 95)), 3), "max": round(1e3 * max(xs), 3)}
+    assert set(res.uavs[0].stats()["timing_ms"]["decide_wall"]) == {"median", "p95", "max"}
+    assert fleet_decision_timing({}, ["uav_0"])["wall"] is None
+
+
 def test_uavs_hear_only_the_world_states_that_concern_them():
     """Addressed world states: on S4 each UAV receives a small part of what the world
     publishes, and the mission is still exactly the in-process simulator's."""

@@ -116,6 +116,8 @@ class SwarmResult:
     wall_s: float = 0.0
     uav_exit_codes: dict[int, int | None] = field(default_factory=dict)
     leftover_shm: list[str] = field(default_factory=list)
+    uav_stats: dict[int, dict[str, Any]] = field(default_factory=dict)
+    """The stats files the UAVs wrote at the end (``roles.UavRole.write_stats``), by UAV id."""
 
 
 def _pdeathsig() -> None:  # runs in the child between fork and exec
@@ -292,6 +294,22 @@ class Swarm:
                     "-p", f"ros2_names:={','.join(ros2_names)}", *self.zenoh_params(BRIDGE)]
             self.helpers[BRIDGE] = self._spawn(BRIDGE, args)
 
+    def stats_path(self, u: int) -> Path:
+        """Where UAV ``u`` writes its stats and decision timings when the mission ends."""
+        return (self.logs / f"uav_{u}.stats.json").resolve()
+
+    def read_uav_stats(self) -> dict[int, dict[str, Any]]:
+        """The stats files of this run (``run_id``) that the UAVs wrote; a killed or stuck UAV has none."""
+        found = {}
+        for u in range(self.n):
+            try:
+                data = json.loads(self.stats_path(u).read_text())
+            except (OSError, ValueError):
+                continue
+            if isinstance(data, dict) and data.get("run_id") == self.run_id and data.get("uav") == u:
+                found[u] = data
+        return found
+
     def part(self, role: str) -> str:
         from ..viz.recording import part_path
 
@@ -308,7 +326,8 @@ class Swarm:
         self.world = self._spawn_node(WORLD, "world", self._params_file(WORLD, world_params), [], subprocess.PIPE)
         common = self._params_file("uav", self.uav_params)
         for u in range(self.n):
-            extra = ["-p", f"uav:={u}"]
+            self.stats_path(u).unlink(missing_ok=True)  # a previous run's, in a reused folder
+            extra = ["-p", f"uav:={u}", "-p", f"stats_file:={self.stats_path(u)}"]
             if self.record:
                 extra += ["-p", f"record:={self.part(f'uav_{u}')}"]
             self.uavs[u] = self._spawn_node(f"uav_{u}", "uav", common, extra)
@@ -376,10 +395,17 @@ class Swarm:
         metrics = self.out / "metrics.json"
         if metrics.is_file():
             summary = json.loads(metrics.read_text())
+        uav_stats = self.read_uav_stats()
+        if summary is not None:
+            from .uav_agent import fleet_decision_timing  # numpy only: still no rclpy here
+
+            summary["decision_timing_ms"] = fleet_decision_timing(
+                {f"uav_{u}": d.get("samples_s", {}) for u, d in uav_stats.items()},
+                [f"uav_{u}" for u in range(self.n)])
         for k in todo:
             log.warning("kill of uav_%d at t=%.3f not done: the mission ended first", k.uav, k.t)
         return SwarmResult(code, summary, list(self.kill_log), self.started_s, time.monotonic() - t0,
-                           {u: p.poll() for u, p in self.uavs.items()})
+                           {u: p.poll() for u, p in self.uavs.items()}, uav_stats=uav_stats)
 
     def kill_uav(self, u: int, t_now: float, planned: float | None = None) -> None:
         p = self.uavs[u]

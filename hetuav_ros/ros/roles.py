@@ -27,7 +27,7 @@ from .world_agent import FREE, LOCKSTEP, WorldAgent
 
 UAV_PARAMETERS: dict[str, Any] = {
     "uav": -1, "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "planner": "greedy",
-    "sim_config": "{}", "record": "", "recording_id": "", "log_level": "info"}
+    "sim_config": "{}", "record": "", "recording_id": "", "log_level": "info", "stats_file": ""}
 """A UAV process's parameters and their defaults (meanings: ``uav_node``'s docstring)."""
 WORLD_PARAMETERS: dict[str, Any] = {
     "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "sim_config": "{}",
@@ -46,6 +46,8 @@ pacing needs a fine grain; lockstep is driven by the answers, ticks only time ou
 END_FLUSH_S = 2.0
 """Seconds the world waits at the end for every UAV to acknowledge the final state."""
 EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
+UAV_STATS_FORMAT = "hetuav.uav_stats"
+"""The ``stats_file`` a UAV writes when its mission ends (``UavRole.write_stats``)."""
 
 SpinOnce = Callable[[float], None]
 
@@ -77,6 +79,7 @@ class UavRole:
             self.recorder = MissionRecorder(p["record"], recording_id=p["recording_id"] or None,
                                             role=f"uav_{p['uav']}")
         self.transport = transport
+        self.run_id, self.stats_file = spec.run_id, p["stats_file"]
         self.agent = UavAgent(transport, instance, p["uav"], planner, run=spec.run_id, seed=spec.seed,
                               config=spec.sim_config(), logger=self.log, recorder=self.recorder)
         self.log.info("up: %s, planner %s, %d UAVs, %d tasks", instance.name or "instance", planner.name,
@@ -87,7 +90,20 @@ class UavRole:
         agent = self.agent
         run_loop(spin_once, agent.tick, lambda: agent.finished, UAV_SPIN_PERIOD)
         self.log.info("done (%s): %s", agent.outcome, agent.stats())
+        if self.stats_file:
+            self.write_stats(self.stats_file)
         return 0 if agent.outcome not in ("world lost", "world silent") else 1
+
+    def write_stats(self, path: str) -> None:
+        """This UAV's ``stats()`` and every per-decision timing sample (seconds) as JSON, for
+        the launcher's ``decision_timing_ms`` in metrics.json (``launch.Swarm.wait``)."""
+        agent = self.agent
+        data = {"format": UAV_STATS_FORMAT, "version": 1, "run_id": self.run_id, "uav": agent.uav,
+                "stats": agent.stats(), "samples_s": agent.timing.samples}
+        try:
+            write_atomic(path, json.dumps(data, allow_nan=False))
+        except (OSError, ValueError) as e:
+            self.log.error("could not write the stats file %s: %s", path, e)
 
     def close(self) -> None:
         if self.recorder is not None:

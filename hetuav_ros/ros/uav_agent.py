@@ -66,9 +66,36 @@ class DecisionTiming:
             self.samples[name].append(x)
 
     def to_dict(self) -> dict[str, dict[str, float]]:
-        """Milliseconds: median and max of each measure that has samples."""
-        return {name: {"median": round(1e3 * float(np.median(xs)), 3), "max": round(1e3 * max(xs), 3)}
-                for name, xs in self.samples.items() if xs}
+        """Milliseconds: median, p95 and max of each measure that has samples."""
+        return {name: summary_ms(xs) for name, xs in self.samples.items() if xs}
+
+
+def summary_ms(xs: list[float]) -> dict[str, float]:
+    """Seconds in, milliseconds out: median, p95 and max (``xs`` not empty)."""
+    return {"median": round(1e3 * float(np.median(xs)), 3), "p95": round(1e3 * float(np.percentile(xs, 95)), 3),
+            "max": round(1e3 * max(xs), 3)}
+
+
+def fleet_decision_timing(samples: dict[str, dict[str, list[float]]], expected: list[str]) -> dict[str, Any]:
+    """``metrics.json``'s ``decision_timing_ms``: per decision over every UAV that reported
+    (``samples``: UAV name -> its ``DecisionTiming.samples``, seconds), the decision's own
+    wall and CPU time in the UAV's process (``view`` + ``planner.decide``, this thread's CPU:
+    no barrier wait, no transport), median, p95 and max; then the parts and, for comparison,
+    ``free_to_decided`` (with the barrier wait) and ``publish``. ``expected``: the UAVs that
+    should have reported (a SIGKILLed one cannot; listed in ``uavs_missing``)."""
+    pooled: dict[str, list[float]] = {name: [] for name in DecisionTiming.NAMES}
+    wall: list[float] = []
+    cpu: list[float] = []
+    for s in samples.values():
+        for name in DecisionTiming.NAMES:
+            pooled[name].extend(s.get(name, []))
+        wall.extend(a + b for a, b in zip(s.get("view_wall", []), s.get("decide_wall", [])))
+        cpu.extend(a + b for a, b in zip(s.get("view_cpu", []), s.get("decide_cpu", [])))
+    out: dict[str, Any] = {"decisions": len(wall), "uavs_reporting": len(samples),
+                           "uavs_missing": [u for u in expected if u not in samples],
+                           "wall": summary_ms(wall) if wall else None, "cpu": summary_ms(cpu) if cpu else None}
+    out.update({name: summary_ms(xs) if xs else None for name, xs in pooled.items()})
+    return out
 
 
 class UavAgent:

@@ -22,6 +22,8 @@ sim_config     string   JSON object of SimConfig fields that differ from the def
 record         string   Rerun part file for this UAV's decisions ("" = none)
 recording_id   string   the mission's recording id (with ``record``)
 log_level      string   debug, info, warning, error (default info)
+stats_file     string   JSON file for this UAV's stats and per-decision timings, written
+                        when the mission ends ("" = none; the launcher reads them)
 ============== ======== ===================================================================
 
 The node follows the simulation clock (``use_sim_time``). It imports no torch: the policy
