@@ -62,6 +62,42 @@ def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_ma
         assert sched.outcome["decisions"] <= logged <= dep["decisions"] + dep["rejected_decisions"] + 1
 
 
+def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(clean_machine):
+    """Over ROS 2, one process per node, lockstep: the look-ahead swarm's schedule is exactly
+    ``run_episode``'s, and metrics.json carries every UAV's decision wall / CPU time."""
+    from hetuav_ros.core.instance_io import load_instance
+    from hetuav_ros.core.schedule import load_schedule
+    from hetuav_ros.core.validate import validate_schedule
+    from hetuav_ros.planners import run_episode
+    from hetuav_ros.planners.spec import planner_from_spec
+
+    out, spec = clean_machine / "run", "lookahead:budget=4"
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", spec,
+           "--time-mode", "lockstep", "-o", str(out), "--timeout", "120"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    inst, sched = load_instance(out / "instance.json"), load_schedule(out / "schedule.json")
+    assert validate_schedule(inst, sched) == []
+    ref = run_episode(inst, planner_from_spec(spec), seed=0)
+
+    def without_planner(s) -> dict:
+        d = s.to_dict()
+        d.pop("planner")
+        return d
+
+    assert without_planner(sched) == without_planner(ref), "lockstep schedule differs from run_episode's"
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["mission_complete"] and summary["deployment"]["cct"]["mismatch"] == 0
+    timing = summary["decision_timing_ms"]
+    assert timing["uavs_reporting"] == inst.n and timing["uavs_missing"] == []
+    assert timing["decisions"] == ref.outcome["decisions"] == summary["deployment"]["decisions"]
+    for what in ("wall", "cpu"):
+        x = timing[what]
+        assert 0 < x["median"] <= x["p95"] <= x["max"], (what, x)
+    assert timing["cpu"]["max"] <= timing["wall"]["max"] + 1.0  # thread CPU cannot outrun the wall clock
+    assert "decision in the UAV, wall, median / p95 / max" in r.stdout
+
+
 def test_ctrl_c_stops_every_process(clean_machine):
     out = clean_machine / "run"
     cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy",
