@@ -44,6 +44,8 @@ from hetuav_ros.cli import (add_perturbation_args, format_number, perturbation_f
 from hetuav_ros.core.errors import HetuavError, InputError  # noqa: E402
 
 PROG = "launch_swarm"
+DECISION_TIMEOUT_S, SEARCH_DECISION_TIMEOUT_S = 10.0, 300.0
+SEARCH_PLANNERS = ("lookahead",)
 EXIT_OK, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_DEPLOYMENT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
@@ -95,6 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--transport mixed: comma-separated ids of the UAVs on ROS 2 (default: the even ones)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the whole run, s (default 900)")
     p.add_argument("--discovery-timeout", type=float, default=120.0, help="seconds to wait for every node")
+    p.add_argument("--decision-timeout", type=float, metavar="S",
+                   help="seconds the world waits for a UAV's answer before it fails the UAV as unresponsive "
+                        f"(default {DECISION_TIMEOUT_S:g}, {SEARCH_DECISION_TIMEOUT_S:g} with a search planner "
+                        "(lookahead), whose decisions take seconds on a loaded machine; a killed UAV is noticed by "
+                        "its liveliness, not by this)")
     p.add_argument("--death-grace", type=float, metavar="S",
                    help="seconds a UAV's lost liveliness must last before it is failed (default 0.45 with DDS, "
                         "on top of its 0.5 s lease, which a starved process can miss: raise it on an overloaded "
@@ -121,6 +128,21 @@ def choose_planner(args) -> str:
     if planner.kind != "online":
         raise Usage(f"--planner {spec}: an offline planner cannot fly a decentralised swarm (use policy or greedy)")
     return format_spec(spec)
+
+
+def decision_timeout(args, planner: str) -> float:
+    """--decision-timeout, or its default for ``planner`` (a canonical spec)."""
+    from hetuav_ros.planners.spec import parse_spec
+
+    if args.decision_timeout is None:
+        spec, names = parse_spec(planner), []
+        while spec is not None:
+            names.append(spec.name)
+            spec = spec.inner
+        return SEARCH_DECISION_TIMEOUT_S if any(n in SEARCH_PLANNERS for n in names) else DECISION_TIMEOUT_S
+    if not (0 < args.decision_timeout < float("inf")):
+        raise Usage(f"--decision-timeout = {args.decision_timeout}: expected a finite number of seconds > 0")
+    return args.decision_timeout
 
 
 def kill_plan(args, n: int):
@@ -184,6 +206,7 @@ def main(argv=None) -> int:
     sim = {} if not args.no_cct else {"cct": False}
     SimConfig(**sim)
     planner = choose_planner(args)
+    answer_timeout = decision_timeout(args, planner)
     kills = kill_plan(args, instance.n)
     ros2_uavs = ros2_uav_ids(args, instance.n)
     if args.transport != "ros2" and importlib.util.find_spec("zenoh") is None:
@@ -215,7 +238,8 @@ def main(argv=None) -> int:
                sim_config=sim, perturbation=pert.to_dict(), time_mode=args.time_mode,
                time_scale=args.time_scale, kills=kills, record=str(record) if record else None,
                recording_id=recording_id, domain_id=args.domain_id, log_level=args.log_level,
-               discovery_timeout=args.discovery_timeout, death_grace=args.death_grace, transport=args.transport,
+               discovery_timeout=args.discovery_timeout, decision_timeout=answer_timeout,
+               death_grace=args.death_grace, transport=args.transport,
                zenoh_router=args.zenoh_router, zenoh_connect=args.zenoh_connect, ros2_uavs=ros2_uavs,
                dds_discovery=args.dds_discovery) as swarm:
         swarm.start()
