@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("rclpy", reason="rclpy is not installed: bash scripts/setup_env.sh ros")
 
-from conftest import check_killed_mission, processes_mentioning  # noqa: E402
+from conftest import check_killed_mission, processes_mentioning, start_mission  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -85,8 +85,13 @@ def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(cl
         d.pop("planner")
         return d
 
-    assert without_planner(sched) == without_planner(ref), "lockstep schedule differs from run_episode's"
     summary = json.loads((out / "metrics.json").read_text())
+    dep = summary["deployment"]
+    assert without_planner(sched) == without_planner(ref), (
+        "lockstep schedule differs from run_episode's: makespan "
+        f"{sched.metrics['makespan']} vs {ref.metrics['makespan']}; failures noticed {dep['failures_noticed']}, "
+        f"unresponsive {dep['unresponsive']}, liveliness flaps {dep['liveliness_flaps']}, "
+        f"refused answers {dep['rejected_decisions']}")
     assert summary["mission_complete"] and summary["deployment"]["cct"]["mismatch"] == 0
     timing = summary["decision_timing_ms"]
     assert timing["uavs_reporting"] == inst.n and timing["uavs_missing"] == []
@@ -102,14 +107,7 @@ def test_ctrl_c_stops_every_process(clean_machine):
     out = clean_machine / "run"
     cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy",
            "--time-mode", "free", "--time-scale", "0.5", "-o", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    status = out / "logs" / "world_sim.stdout"
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and p.poll() is None:
-        if status.is_file() and '"phase": "running"' in status.read_text():
-            break
-        time.sleep(0.1)
-    assert p.poll() is None, p.communicate()
+    p = start_mission(cmd, out, 90)
     assert len(processes_mentioning(str(out))) >= 10  # the launcher, world_sim and 9 UAVs
     p.send_signal(signal.SIGINT)
     stdout, stderr = p.communicate(timeout=30)
@@ -168,3 +166,30 @@ def test_a_hung_clean_up_ends_the_process_with_its_status():
             "t = exit_if_stuck('probe', 0.5, 7); t.cancel(); time.sleep(1.0); print('done')")
     r = subprocess.run([sys.executable, "-c", fine], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "done"
+
+
+def test_uavs_leave_by_themselves_when_the_world_is_killed(clean_machine):
+    """SIGKILL the world mid-mission: every UAV stops by its own rule (the world's liveliness
+    lost, then world-lost grace seconds of silence), each with its own log line; the launcher
+    waits long enough to see it, stops none of them, and exits 3."""
+    from hetuav_ros.ros.launch import uav_leave_s
+
+    out = clean_machine / "run"
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy",
+           "--time-mode", "free", "--time-scale", "0.5", "-o", str(out), "--timeout", "300"]
+    p = start_mission(cmd, out, 120)
+    world = [pid for pid in processes_mentioning(str(out))
+             if b"hetuav_ros.ros.world_sim" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    assert len(world) == 1, world
+    os.kill(world[0], signal.SIGKILL)
+    killed = time.monotonic()
+    stdout, stderr = p.communicate(timeout=uav_leave_s() + 60)
+    assert p.returncode == 3, stderr[-2000:]
+    assert "world_sim exited -9" in stderr and "still running" not in stderr, stderr[-2000:]
+    assert time.monotonic() - killed < uav_leave_s() + 30
+    n = len(list((out / "logs").glob("uav_*.log")))
+    assert n == 9
+    for u in range(n):
+        text = (out / "logs" / f"uav_{u}.log").read_text()
+        assert "the world simulator is gone" in text and "done (world lost)" in text, (u, text[-1500:])
+    assert not processes_mentioning(str(out))

@@ -9,18 +9,24 @@ coroutine over decisions: it advances time until some UAV must decide, exposes t
         sim.act(planner.decide(sim.view()))
     schedule = sim.schedule(planner={"name": "greedy"})
 
-Rules (the rules of the world, in one place):
+Rules (the rules of the world, in one place; the functions of ``core.rules`` that state
+them are named in brackets):
 - Every UAV starts at its base at t = 0 and decides at t = 0.
 - Choosing task j pre-locks a place in j's coalition (j's remaining requirement drops by
-  the UAV's skills) and, with CCT on, starts the UAV's countdown
-  tau = max(cct_min, alpha*d + beta*(k-1)*t_hist) (Equation 5): d = flight time estimate at
-  nominal speed, k = ``coalition_size_estimate``, t_hist = mean gathering time (start time
-  minus first arrival) of the tasks started so far in the episode, ``t_hist0`` before any.
+  the UAV's skills: ``remaining_requirement``, ``after_prelock``) and, with CCT on, starts
+  the UAV's countdown tau = max(cct_min, alpha*d + beta*(k-1)*t_hist) (Equation 5,
+  ``cct_countdown``): d = flight time estimate at nominal speed (``travel_time``),
+  k = ``coalition_size_estimate``, t_hist = mean gathering time (start time minus first
+  arrival) of the tasks started so far in the episode, ``t_hist0`` before any. The
+  pre-lock is stamped with j's start count (``task_starts``: how many times j started).
 - Task j starts the moment the UAVs present at j and pre-locked on it cover r_j. They all
   execute for j's (actual) duration, then are free at j's location. Pre-locked UAVs not yet
-  present are no longer needed: they are free at once, from where they are.
+  present are no longer needed: they are free at once, from where they are. (A start
+  consumes every pre-lock on it: ``prelock_live``; a UAV's target: ``target``.)
 - A countdown that expires before its task started rolls the UAV back: pre-lock released,
-  a rollback recorded (the CCT penalty), and the UAV decides again from where it is.
+  a rollback recorded (the CCT penalty), and the UAV decides again from where it is
+  (``countdown_status``).
+- Legal actions: ``legal_actions``; flights take distance / actual speed (``travel_time``).
 - UAVs that become free at the same instant decide one after another in a seeded random
   order, each seeing the choices made before it.
 - Wake-up: an idle UAV (at base, or flying home) decides again whenever a task opens or a
@@ -46,10 +52,11 @@ import numpy as np
 
 from .config import Perturbation, SimConfig
 from .errors import InputError
-from .model import Instance, coalition_size_estimate
+from .model import Instance
+from .rules import EXPIRED, cct_countdown, countdown_status, legal_actions, remaining_requirement, travel_time
 from .schedule import Event, Schedule, Segment, TaskRecord, TaskRun, UavTimeline
 from .view import (AT_BASE, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN, RUNNING,
-                   TASK_FAILED, WAITING, UavView, legal_actions, remaining_requirement)
+                   TASK_FAILED, WAITING, UavView)
 
 # Event kinds, in the order events of one instant are processed.
 _APPEAR, _TASK_DONE, _ARRIVE, _READY, _EXPIRE, _FAIL = 0, 1, 2, 3, 4, 5
@@ -70,14 +77,6 @@ class StartState:
     uav_ready: np.ndarray
     alive: np.ndarray
     task_open: np.ndarray
-
-
-def cct_countdown(cfg: SimConfig, instance: Instance, u: int, j: int, pos: np.ndarray, t_hist: float) -> float:
-    """CCT countdown tau of UAV u choosing task j from ``pos`` (Equation 5, floored at cct_min):
-    tau = alpha*d + beta*(k-1)*t_hist, d = flight time at nominal speed, k = coalition size estimate."""
-    d_est = float(np.linalg.norm(instance.task_pos[j] - np.asarray(pos))) / instance.uav_speed[u]
-    k = coalition_size_estimate(instance.task_req[j], instance.type_skills)
-    return max(cfg.cct_min, cfg.alpha * d_est + cfg.beta * (k - 1) * t_hist)
 
 
 def _stream(seed: int, name: int) -> np.random.Generator:
@@ -121,9 +120,10 @@ class Simulator:
         self.t0 = np.zeros(n)                    # current segment start time
         self.t1 = np.zeros(n)                    # arrival time of a flight / end of an execution
         self.deadline = np.full(n, _INF)         # CCT countdown expiry
-        self.epoch = np.zeros(n, dtype=np.int64)  # invalidates stale countdown (EXPIRE) events
+        self.epoch = np.zeros(n, dtype=np.int64)  # the epoch field of EXPIRE events (0; unused: rules.countdown_status)
         self.fly_epoch = np.zeros(n, dtype=np.int64)  # invalidates stale ARRIVE events
         self.prelock = np.full(n, NO_TARGET, dtype=np.int64)
+        self.prelock_stamp = np.zeros(n, dtype=np.int64)  # task_starts of the pre-locked task when taken
         # Task state
         self.task_status = np.full(p, OPEN, dtype=np.int64)
         self.task_status[self.appear_time > 0] = HIDDEN
@@ -134,6 +134,7 @@ class Simulator:
         self.run_end = np.full(p, _INF)
         self.coalition: list[list[int]] = [[] for _ in range(p)]
         self.task_epoch = np.zeros(p, dtype=np.int64)
+        self.task_starts = np.zeros(p, dtype=np.int64)  # start count of each task (rules: stamps)
         self.gather_sum, self.gather_count = 0.0, 0
         # Records
         self.segments: list[list[Segment]] = [[] for _ in range(n)]
@@ -236,7 +237,7 @@ class Simulator:
         return pos
 
     def task_remaining(self) -> np.ndarray:
-        """(p, d) remaining requirement after the pre-locks (``view.remaining_requirement``)."""
+        """(p, d) remaining requirement after the pre-locks (``rules.remaining_requirement``)."""
         return remaining_requirement(self.inst.task_req, self.supply, self.task_status)
 
     def mask(self, u: int | None = None) -> np.ndarray:
@@ -340,11 +341,12 @@ class Simulator:
         self._close(u, pos)
         self.target[u] = j
         self.prelock[u] = j
+        self.prelock_stamp[u] = self.task_starts[j]
         self.supply[j] += self.inst.uav_skills[u]
         if self.cfg.cct:
             tau = cct_countdown(self.cfg, self.inst, u, j, pos, self.t_hist)
             self.deadline[u] = self.t + tau
-            self._push(self.t + tau, _EXPIRE, u, int(self.epoch[u]))
+            self._push(self.t + tau, _EXPIRE, u, 0)
         if np.array_equal(pos, self.inst.task_pos[j]):
             freed: list[int] = []
             self._arrive_task(u, j, freed)
@@ -387,16 +389,20 @@ class Simulator:
         q = self._queue
         while q:
             t, kind, _, who, ep = q[0]
-            if self._is_live(kind, who, ep):
+            if self._is_live(kind, who, ep, t):
                 return q[0]
             heapq.heappop(q)
         return None
 
-    def _is_live(self, kind: int, who: int, ep: int) -> bool:
+    def _is_live(self, kind: int, who: int, ep: int, t: float) -> bool:
+        """Whether an event of time ``t`` still applies (stale flights, countdowns and task ends do not)."""
         if kind == _ARRIVE:
             return ep == self.fly_epoch[who] and self.state[who] == FLYING
         if kind == _EXPIRE:
-            return ep == self.epoch[who] and self.state[who] != FAILED
+            j = int(self.prelock[who])
+            return j != NO_TARGET and countdown_status(
+                self.prelock_stamp[who], self.deadline[who], self.task_status[j], self.task_starts[j],
+                self.state[who], t) == EXPIRED
         if kind == _TASK_DONE:
             return ep == self.task_epoch[who] and self.task_status[who] == RUNNING
         if kind == _FAIL:
@@ -406,12 +412,12 @@ class Simulator:
     def _anything_can_happen(self) -> bool:
         """False when only failures of idle UAVs remain: the mission is over."""
         for t, kind, _, who, ep in self._queue:
-            if kind != _FAIL and self._is_live(kind, who, ep):
+            if kind != _FAIL and self._is_live(kind, who, ep, t):
                 return True
         return False
 
     def _handle(self, kind: int, who: int, ep: int, freed: list[int]) -> None:
-        if not self._is_live(kind, who, ep):
+        if not self._is_live(kind, who, ep, self.t):
             return
         self._handle_live(kind, who, freed)
         if self.cfg.replan_on_events and kind in (_APPEAR, _FAIL):
@@ -496,6 +502,7 @@ class Simulator:
     def _start(self, j: int, members: list[int], freed: list[int]) -> None:
         t = self.t
         self.task_status[j] = RUNNING
+        self.task_starts[j] += 1
         self.run_start[j] = t
         self.run_end[j] = t + self.duration[j]
         self.coalition[j] = members
@@ -506,7 +513,6 @@ class Simulator:
             self._begin(u, EXECUTING, "execute", self.inst.task_pos[j], j)
             self.t1[u] = self.run_end[j]
             self.deadline[u] = _INF
-            self.epoch[u] += 1  # its countdown event is void
             self.prelock[u] = NO_TARGET
         # pre-locked UAVs not present: no longer needed
         for u in np.flatnonzero(self.prelock == j):
@@ -547,7 +553,6 @@ class Simulator:
             self.first_arrival[j] = _INF  # gathering restarts with the next arrival
         self.prelock[u] = NO_TARGET
         self.deadline[u] = _INF
-        self.epoch[u] += 1
         self._wake_check = True
 
     def _rollback(self, u: int, freed: list[int]) -> None:
@@ -568,7 +573,6 @@ class Simulator:
         self.state[u] = FAILED
         self.from_pos[u] = pos
         self.target[u] = NO_TARGET
-        self.epoch[u] += 1
         if u in self._pending:
             self._pending.remove(u)
         if u in freed:
@@ -637,7 +641,7 @@ class Simulator:
     def _fly(self, u: int, a: np.ndarray, b: np.ndarray, target: int) -> None:
         self._begin(u, FLYING, "fly", a, target)
         self.to_pos[u] = b
-        self.t1[u] = self.t + float(np.linalg.norm(b - a)) / self.speed[u]
+        self.t1[u] = self.t + travel_time(a, b, self.speed[u])
         self._push(self.t1[u], _ARRIVE, u, int(self.fly_epoch[u]))
 
     def _close(self, u: int, end_pos: np.ndarray) -> None:

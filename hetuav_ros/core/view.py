@@ -1,7 +1,9 @@
-"""What one UAV knows when it decides, and the one rule of which actions are legal.
+"""What one UAV knows when it decides.
 
 The simulator builds a ``UavView`` from its ground truth; a UAV node builds the same from
 the broadcasts it received. Planners and the observation builder read only a ``UavView``.
+The state codes (``core.states``) and the rule of which actions are legal
+(``legal_actions``, in ``core.rules``) are re-exported here.
 """
 
 from __future__ import annotations
@@ -11,17 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import Instance
-
-# UAV states
-FLYING, WAITING, EXECUTING, AT_BASE, FAILED = 0, 1, 2, 3, 4
-UAV_STATE_NAMES = ("flying", "waiting", "executing", "at_base", "failed")
-
-# Task states
-HIDDEN, OPEN, RUNNING, DONE, TASK_FAILED = 0, 1, 2, 3, 4
-TASK_STATE_NAMES = ("hidden", "open", "executing", "done", "failed")
-
-NO_TARGET = -1
-"""``uav_target`` value for "the base" (or no target)."""
+from .rules import contributes, flight_times, legal_actions, remaining_requirement  # noqa: F401 (re-exported)
+from .states import (AT_BASE, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN,  # noqa: F401 (re-exported)
+                     RUNNING, TASK_FAILED, TASK_STATE_NAMES, UAV_STATE_NAMES, WAITING)
 
 
 @dataclass
@@ -71,44 +65,6 @@ class UavView:
         return self.instance.uav_skills[self.uav]
 
     def flight_times(self) -> np.ndarray:
-        """(p+1,) estimated flight time (nominal speed) from own position to base (0) and each task."""
-        inst = self.instance
-        pts = np.vstack([inst.uav_base[self.uav][None, :], inst.task_pos])
-        return np.linalg.norm(pts - self.pos[None, :], axis=1) / inst.uav_speed[self.uav]
-
-
-def remaining_requirement(task_req: np.ndarray, supply: np.ndarray, task_status: np.ndarray) -> np.ndarray:
-    """(p, d) the remaining requirement: an open task's requirement minus ``supply`` (the summed
-    skills of the UAVs pre-locked on it), floored at 0; 0 for tasks that are not open
-    (running or done: covered; hidden: not known; failed: out of the mission)."""
-    rem = np.maximum(task_req - supply, 0)
-    rem[task_status != OPEN] = 0
-    return rem
-
-
-def contributes(task_remaining: np.ndarray, skills: np.ndarray) -> np.ndarray:
-    """(p,) bool: the UAV's skills still help: remaining requirement > 0 on a skill it has."""
-    return (task_remaining @ skills) > 0
-
-
-def legal_actions(task_status: np.ndarray, task_remaining: np.ndarray, skills: np.ndarray,
-                  plan_mode: bool = False) -> np.ndarray:
-    """The decision mask (p+1,) bool, index 0 = return to base.
-
-    Online rule: a task is legal when it is open and the UAV still contributes to it.
-    Return to base is legal exactly when no task is legal. So a UAV always has a legal
-    action, and a UAV goes home only when nothing open needs it; with the wake-up rule of
-    the simulator (idle UAVs decide again when a task starts needing them) an episode can
-    never end with an open coverable task and every UAV idle.
-
-    Plan mode (executing an offline plan): every open task and the base are legal.
-    """
-    is_open = task_status == OPEN
-    mask = np.empty(task_status.shape[0] + 1, dtype=bool)
-    if plan_mode:
-        mask[1:] = is_open
-        mask[0] = True
-    else:
-        mask[1:] = is_open & contributes(task_remaining, skills)
-        mask[0] = not mask[1:].any()
-    return mask
+        """(p+1,) estimated flight time (nominal speed) from own position to base (0) and each
+        task (``rules.flight_times``)."""
+        return flight_times(self.instance, self.uav, self.pos)
