@@ -10,17 +10,14 @@ Two sources (see ``hetuav_ros.core.messages``):
 ``Belief.view()`` turns them into the core's ``UavView``, the same structure the simulator
 builds from its ground truth, so the planner and the observation builder cannot tell them
 apart. When the belief has heard every broadcast the world has applied, the view equals
-the simulator's view exactly; the rules below are the simulator's, read from the outside:
+the simulator's view exactly. The rules are those of ``core.rules``, applied to each UAV's
+latest intention (a pre-lock is stamped with its task's start count, ``task_runs``):
 
-- UAV w's pre-lock on task j is live while w's latest broadcast is that pre-lock, j is
-  open and has not started since (its start count still equals the one w saw when it
-  pre-locked; a start consumes every pre-lock on it: members become the coalition, the
-  others are released), and w has not failed.
-- w's target is j while its pre-lock is live, or while j runs the start w joined
-  (start count = stamp + 1, w executing); otherwise (base, rollback, abandoned, task
-  done or interrupted, failed) it has none.
-- an open task's remaining requirement is its requirement minus the skills of the live
-  pre-locks on it, floored at 0; a task that is not open has 0 (``UavView.task_remaining``).
+- UAV w's pre-lock on task j is live while it is w's latest intention and
+  ``rules.prelock_live`` holds (j open, not started since, w not failed).
+- w's target: ``rules.target`` of its latest pre-lock (a commit of start count c counts as
+  the pre-lock stamped c - 1 that it joined; base and rollback leave no target).
+- the remaining requirement: ``rules.remaining_requirement`` of the live pre-locks.
 
 ``view(upto=applied)`` reads, for each UAV w, its latest intention with a sequence number
 at most ``upto[w]``: what the world has acted on, and nothing it has not. A decider with
@@ -39,7 +36,8 @@ import numpy as np
 from ..core.config import SimConfig
 from ..core.messages import MessageRejected, UavBroadcast, WorldState
 from ..core.model import Instance
-from ..core.view import EXECUTING, FAILED, NO_TARGET, OPEN, RUNNING, UavView, legal_actions, remaining_requirement
+from ..core.rules import legal_actions, prelock_live, prelock_supply, remaining_requirement, target
+from ..core.view import FAILED, NO_TARGET, UavView
 
 _INTENT_KINDS = ("prelock", "base", "commit", "rollback")
 HISTORY = 32
@@ -102,41 +100,25 @@ class Belief:
         """The task UAV w holds a live pre-lock on, judged on its intention ``msg`` (one of
         ``intents()``; None: it has said nothing), or NO_TARGET."""
         ws = self.world
-        if ws is None or msg is None or msg.kind != "prelock" or ws.uav_state[w] == FAILED:
+        if ws is None or msg is None or msg.kind != "prelock":
             return NO_TARGET
         j = msg.target
-        if ws.task_status[j] == OPEN and ws.task_runs[j] == msg.task_runs:
-            return j
-        return NO_TARGET
+        live = prelock_live(msg.task_runs, ws.task_status[j], ws.task_runs[j], ws.uav_state[w] == FAILED)
+        return j if live else NO_TARGET
 
     def target(self, w: int, msg: UavBroadcast | None) -> int:
-        """UAV w's target judged on its intention ``msg`` (as ``live_prelock``), or NO_TARGET."""
+        """UAV w's target judged on its intention ``msg`` (``rules.target``), or NO_TARGET."""
         ws = self.world
-        if ws is None or msg is None or ws.uav_state[w] == FAILED:
+        if ws is None or msg is None or msg.kind not in ("prelock", "commit"):
             return NO_TARGET
-        if msg.kind == "prelock":
-            j = msg.target
-            if ws.task_status[j] == OPEN and ws.task_runs[j] == msg.task_runs:
-                return j
-            joined_runs = msg.task_runs + 1
-        elif msg.kind == "commit":
-            j, joined_runs = msg.target, msg.task_runs
-        else:
-            return NO_TARGET
-        if ws.task_status[j] == RUNNING and ws.task_runs[j] == joined_runs and ws.uav_state[w] == EXECUTING:
-            return j
-        return NO_TARGET
+        stamp = msg.task_runs if msg.kind == "prelock" else msg.task_runs - 1
+        return target(msg.target, stamp, ws.task_status, ws.task_runs, ws.uav_state[w])
 
     def task_remaining(self, intents: list[UavBroadcast | None] | None = None) -> np.ndarray:
-        """(p, d) an open task's requirement minus the skills of the live pre-locks, floored
-        at 0; 0 for tasks not open (the rule of ``Simulator.task_remaining``)."""
+        """(p, d) ``rules.remaining_requirement`` of the live pre-locks."""
         inst = self.inst
         intents = self.intents() if intents is None else intents
-        supply = np.zeros((inst.p, inst.d), dtype=np.int64)
-        for w in range(inst.n):
-            j = self.live_prelock(w, intents[w])
-            if j != NO_TARGET:
-                supply[j] += inst.uav_skills[w]
+        supply = prelock_supply(inst, [self.live_prelock(w, intents[w]) for w in range(inst.n)])
         return remaining_requirement(inst.task_req, supply, np.asarray(self.world.task_status))
 
     def view(self, upto=None) -> UavView:

@@ -8,12 +8,13 @@ after its own contribution, countdown deadline) or ``base`` when it is free and 
 ticket; ``commit`` when its coalition starts with it; ``rollback`` when its countdown
 expires first. Its sequence number grows by one per broadcast.
 
-CCT countdown: on a pre-lock of task j at time t the UAV computes tau with the core's
-``cct_countdown`` (Equation 5) from its own position and the mean gathering time it was
-told, and keeps the deadline t + tau on the simulation clock. The countdown is void once
-task j has started (the task's start count moved: it joined, or it was no longer needed)
-or stopped being open; it expires when a world state stamped at or after the deadline
-still shows j open and not started: the UAV then broadcasts ``rollback`` and is free again.
+CCT countdown: on a pre-lock of task j at time t the UAV computes tau with
+``rules.cct_countdown`` (Equation 5) from its own position and the mean gathering time it
+was told, and keeps the deadline t + tau on the simulation clock. Each world state is
+judged by ``rules.countdown_status``, the rule the simulator applies to its ground truth:
+committed (j started with it: it broadcasts ``commit``), void (j started without it, or
+stopped being open), expired (a world state stamped at or after the deadline still shows
+j open and not started: it broadcasts ``rollback`` and is free again), or still ticking.
 The world simulator applies the same rule to its ground truth and checks that the two
 agree (docs/ROS.md, "CCT").
 """
@@ -31,8 +32,8 @@ from ..core.config import SimConfig
 from ..core.instance_io import instance_digest
 from ..core.messages import Codec, Decider, MessageRejected, MessageStats, UavBroadcast, WorldState, mission_digest
 from ..core.model import Instance
-from ..core.simulator import cct_countdown
-from ..core.view import EXECUTING, FAILED, OPEN, RUNNING
+from ..core.rules import COMMITTED, EXPIRED, VOID, after_prelock, cct_countdown, countdown_status
+from ..core.view import FAILED
 from ..planners.base import OnlinePlanner
 from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
 from .belief import Belief
@@ -204,14 +205,15 @@ class UavAgent:
         cd = self.countdown
         if cd is not None:
             j = cd.task
-            runs, status = ws.task_runs[j], ws.task_status[j]
-            if runs == cd.task_runs + 1 and status == RUNNING and ws.uav_state[me] == EXECUTING:
+            runs = ws.task_runs[j]
+            status = countdown_status(cd.task_runs, cd.deadline, ws.task_status[j], runs, ws.uav_state[me], ws.t)
+            if status == COMMITTED:
                 self.countdown = None
                 self._broadcast(kind="commit", t=ws.t, target=j, task_runs=runs)
                 self.commits += 1
-            elif runs != cd.task_runs or status != OPEN:
-                self.countdown = None  # started without it, or no longer open: void
-            elif cd.deadline is not None and ws.t >= cd.deadline:
+            elif status == VOID:
+                self.countdown = None  # started without it, or no longer open
+            elif status == EXPIRED:
                 self.countdown = None
                 self.rollbacks += 1
                 self._broadcast(kind="rollback", t=cd.deadline, target=j, task_runs=runs)
@@ -261,7 +263,7 @@ class UavAgent:
             deadline = None
             if self.cfg.cct:
                 deadline = view.t + cct_countdown(self.cfg, self.inst, self.uav, j, view.pos, view.t_hist)
-            remaining = np.maximum(view.task_remaining[j] - view.skills, 0)
+            remaining = after_prelock(view.task_remaining, j, view.skills)[j]
             runs = ws.task_runs[j]
             self.countdown = Countdown(j, runs, deadline)
             self._broadcast(kind="prelock", t=view.t, target=j, remaining=remaining.tolist(), deadline=deadline,

@@ -38,7 +38,7 @@ Protocol (docs/ROS.md has the diagrams):
   subscribes to its own (``Codec.world_filter``), so it is not woken by the states of the
   other 49: it needs the world's state only when it must decide, commit or roll back, and
   each state names everyone to whom it says something new.
-- CCT: each UAV times its own countdown (Equation 5 with the core's ``cct_countdown``)
+- CCT: each UAV times its own countdown (Equation 5, ``rules.cct_countdown``)
   and sends the deadline with its pre-lock; the world checks it against the simulator's
   and counts agreements (``cct``) — they must all agree.
 """
@@ -58,8 +58,9 @@ from ..core.messages import (Codec, Decider, MessageRejected, MessageStats, Reje
                              address, mission_digest)
 from ..core.model import Instance
 from ..core.schedule import Schedule
-from ..core.simulator import Simulator, cct_countdown
-from ..core.view import FAILED, RUNNING
+from ..core.rules import cct_countdown
+from ..core.simulator import Simulator
+from ..core.view import FAILED
 from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
 from ..transport.dds import DEATH_GRACE_S
 
@@ -525,7 +526,7 @@ class WorldAgent:
             msg = WorldState(run=self.run, seq=self.seq, phase="discovery", t=0.0, digest=self.digest)
         else:
             v = sim.view(0)
-            runs = np.array([len(sim.runs[j]) + int(sim.task_status[j] == RUNNING) for j in range(self.inst.p)])
+            runs = sim.task_starts.copy()
             msg = WorldState(
                 to=address(self._addressees(now, deciders, runs)), run=self.run, seq=self.seq, phase="done" if self.finished else "running", t=float(sim.t),
                 digest=self.digest, uav_pos=v.uav_pos.tolist(), uav_state=v.uav_state.tolist(),
