@@ -12,6 +12,10 @@ Segment kinds (``Segment.kind``):
 - ``base``: idle at the UAV's own base (between returns and later departures).
 - ``failed``: the UAV failed at ``start_pos``; it is the last segment and has zero length.
 
+What the perturbation drew (``perturbation``: speeds, durations, failure and appearance
+times, a pure function of its seed and levels) is kept apart from what was injected from
+outside (``injected``: kills by a launcher), so the validator can re-derive the draws.
+
 File format: JSON, ``{"format": "hetuav.schedule", "version": 1, ...}``; the schema is
 ``msg_schemas/schedule.schema.json``.
 """
@@ -103,6 +107,11 @@ class Schedule:
     events: list[Event]
     outcome: dict[str, Any]  # end_time, timeout, deadlock, decisions, rollbacks
     metrics: dict[str, Any] = field(default_factory=dict)
+    injected: dict[str, Any] = field(default_factory=lambda: {"failures": []})
+    """Events injected from outside the perturbation's draws, kept apart from them so the
+    validator can re-derive the draws from the seed: ``failures``, [{"uav": u, "t": t}] (a
+    launcher's kill, a failure given to the simulator), each the UAV's failure time when it
+    is earlier than its drawn one (``perturbation.failure_time[u]`` = the earlier of the two)."""
 
     # ---- serialisation ----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -136,7 +145,7 @@ class Schedule:
                 instance_name=d["instance_name"], instance_digest=d["instance_digest"],
                 planner=d["planner"], sim=d["sim"], perturbation=d["perturbation"],
                 uavs=uavs, tasks=tasks, events=events, outcome=d["outcome"],
-                metrics=d.get("metrics", {}),
+                metrics=d.get("metrics", {}), injected=d.get("injected", {"failures": []}),
             )
         except KeyError as e:
             raise ScheduleError(str(e.args[0]), None, "required field missing", source) from None

@@ -84,6 +84,41 @@ def _stream(seed: int, name: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), name]))
 
 
+@dataclass(frozen=True)
+class PerturbationDraw:
+    """What a perturbation draws for one episode: actual speed per UAV, actual duration per
+    task, failure time per UAV (inf = never) and appearance time per task (0 = visible)."""
+
+    speed: np.ndarray
+    duration: np.ndarray
+    failure_time: np.ndarray
+    appear_time: np.ndarray
+
+
+def draw_perturbation(instance: Instance, pert: Perturbation, seed: int) -> PerturbationDraw:
+    """The perturbation's draws for ``seed`` (``Perturbation`` has the rules): a pure
+    function of its arguments, the one place they are drawn (the simulator, the validator)."""
+    n, p = instance.n, instance.p
+    v = pert.param_variation
+    rng = _stream(seed, 1)
+    if v > 0:
+        fs = np.maximum(rng.uniform(1 - v, 1 + v, n), pert.min_factor)
+        fd = np.maximum(rng.uniform(1 - v, 1 + v, p), pert.min_factor)
+    else:
+        fs, fd = np.ones(n), np.ones(p)
+    rng = _stream(seed, 2)
+    fails = rng.random(n) < pert.failure_prob
+    times = rng.uniform(0.0, pert.failure_horizon, n)
+    rng = _stream(seed, 3)
+    k = int(round(pert.dynamic_rate * p))
+    hidden = rng.choice(p, size=k, replace=False) if k else np.zeros(0, dtype=np.int64)
+    appear = np.zeros(p)
+    appear[hidden] = rng.uniform(0.0, pert.appear_horizon, k)
+    # A task appearing exactly at 0 would not be hidden; keep it strictly positive.
+    appear[hidden] = np.maximum(appear[hidden], 1e-9)
+    return PerturbationDraw(instance.uav_speed * fs, instance.task_dur * fd, np.where(fails, times, _INF), appear)
+
+
 class Simulator:
     def __init__(self, instance: Instance, config: SimConfig | None = None,
                  perturbation: Perturbation | None = None, seed: int = 0,
@@ -179,30 +214,14 @@ class Simulator:
         self._advance()
 
     def _draw_perturbations(self) -> None:
-        inst, pert = self.inst, self.pert
-        n, p = inst.n, inst.p
-        v = pert.param_variation
-        rng = _stream(self.seed, 1)
-        if v > 0:
-            fs = np.maximum(rng.uniform(1 - v, 1 + v, n), pert.min_factor)
-            fd = np.maximum(rng.uniform(1 - v, 1 + v, p), pert.min_factor)
-        else:
-            fs, fd = np.ones(n), np.ones(p)
-        self.speed = inst.uav_speed * fs
-        self.duration = inst.task_dur * fd
-        rng = _stream(self.seed, 2)
-        fails = rng.random(n) < pert.failure_prob
-        times = rng.uniform(0.0, pert.failure_horizon, n)
-        self.failure_time = np.where(fails, times, _INF)
+        """The seed's draws (``draw_perturbation``); explicit failures (kills, tests) on top,
+        kept apart in ``drawn_failure_time`` so the schedule can tell them from the drawn ones."""
+        drawn = draw_perturbation(self.inst, self.pert, self.seed)
+        self.speed, self.duration, self.appear_time = drawn.speed, drawn.duration, drawn.appear_time
+        self.drawn_failure_time = drawn.failure_time
+        self.failure_time = drawn.failure_time.copy()
         for u, tf in self._explicit_failures.items():
             self.failure_time[u] = min(self.failure_time[u], float(tf))
-        rng = _stream(self.seed, 3)
-        k = int(round(pert.dynamic_rate * p))
-        hidden = rng.choice(p, size=k, replace=False) if k else np.zeros(0, dtype=np.int64)
-        self.appear_time = np.zeros(p)
-        self.appear_time[hidden] = rng.uniform(0.0, pert.appear_horizon, k)
-        # A task appearing exactly at 0 would not be hidden; keep it strictly positive.
-        self.appear_time[hidden] = np.maximum(self.appear_time[hidden], 1e-9)
 
     # ------------------------------------------------------------------ public API
     @property
@@ -717,6 +736,8 @@ class Simulator:
             events=list(self.events),
             outcome={"end_time": float(self.end_time), "timeout": self.timeout, "deadlock": self.deadlock,
                      "decisions": int(self.decisions), "rollbacks": int(self.rollbacks.sum())},
+            injected={"failures": [{"uav": u, "t": float(self.failure_time[u])} for u in range(inst.n)
+                                   if self.failure_time[u] < self.drawn_failure_time[u]]},
         )
         sched.metrics = compute_metrics(inst, sched, eta=self.cfg.eta)
         return sched
