@@ -119,6 +119,11 @@ def build_schedule(
         "appear_time": [0.0] * inst.p,
     }
     pert.update(perturbation or {})
+    # Failures placed by hand are not drawn: they are injected (as a launcher's kills are),
+    # under the first seed whose draw fails no UAV.
+    injected = [{"uav": u, "t": t} for u, t in enumerate(pert["failure_time"]) if t is not None]
+    if injected and "seed" not in (perturbation or {}):
+        pert["seed"] = quiet_seed(inst, pert)
     if end_time is None:
         end_time = max((tl.t for tl in timelines), default=0.0)
     out = {"end_time": end_time, "timeout": False, "deadlock": False, "decisions": 0, "rollbacks": 0}
@@ -135,12 +140,22 @@ def build_schedule(
         tasks=derive_tasks(inst, timelines) if tasks is None else tasks,
         events=events or [],
         outcome=out,
+        injected={"failures": injected},
     )
     for j, rec in enumerate(sched.tasks):
         rec.appear = pert["appear_time"][j]
     if with_metrics:
         refresh_metrics(inst, sched)
     return sched
+
+
+def quiet_seed(inst: Instance, pert: dict[str, Any]) -> int:
+    """The first seed whose draw (at the levels of ``pert``) fails no UAV."""
+    from hetuav_ros.core.config import Perturbation
+    from hetuav_ros.core.simulator import draw_perturbation
+
+    levels = Perturbation(**{k: v for k, v in pert.items() if k in Perturbation().to_dict()})
+    return next(s for s in range(10_000) if all(math.isinf(x) for x in draw_perturbation(inst, levels, s).failure_time))
 
 
 def refresh_metrics(inst: Instance, sched: Schedule) -> Schedule:

@@ -400,3 +400,117 @@ def test_schedule_files_follow_their_schema_and_bad_ones_name_the_field(tmp_path
     d["tasks"][0]["status"] = "maybe"
     with _pytest.raises(ScheduleError, match=r"tasks\[0\]\.status"):
         Schedule.from_dict(d, "s.json")
+
+
+# ---- what the schedule's own metadata claims, re-derived -------------------------------------
+
+def _with_rollbacks():
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.planners import get_planner, run_episode
+
+    inst = generate_scenario("S1", 0)
+    s = run_episode(inst, get_planner("greedy"), seed=0)
+    assert s.outcome["rollbacks"] > 10 and validate_schedule(inst, s) == []
+    return inst, s
+
+
+def test_rollbacks_without_cct_are_refused():
+    inst, s = _with_rollbacks()
+    s.sim["cct"] = False
+    problems = validate_schedule(inst, s)
+    assert about(problems, "sim.cct is false", f"{s.outcome['rollbacks']} rollback(s)"), problems
+
+
+def test_a_changed_cct_parameter_is_found_in_the_rollback_times():
+    inst, s = _with_rollbacks()
+    for key, value in (("alpha", 2.0), ("beta", 0.2), ("cct_min", 2.0)):
+        changed = Schedule.from_dict(json.loads(s.to_json()))
+        changed.sim[key] = value
+        problems = validate_schedule(inst, changed)
+        assert about(problems, "rollback of uav_", "expires at") or about(problems, "less than sim.cct_min"), (key, problems)
+    changed = Schedule.from_dict(json.loads(s.to_json()))
+    ev = changed.events[0]
+    ev.t += 0.25  # a rollback later than its countdown (and than the UAV's release)
+    problems = validate_schedule(inst, changed, check_metrics=False)
+    assert about(problems, f"rollback of uav_{ev.uav} from task {ev.task}"), problems
+
+
+def test_a_rollback_of_a_task_the_uav_is_not_heading_to_is_refused():
+    inst, s = _with_rollbacks()
+    ev = next(e for e in s.events if e.kind == "rollback")
+    ev.task = next(j for j in range(inst.p) if j != ev.task and not any(
+        sg.target == j and sg.kind in ("fly", "wait") and sg.start <= ev.t <= sg.end for sg in s.uavs[ev.uav].segments))
+    assert about(validate_schedule(inst, s), f"rollback of uav_{ev.uav} from task {ev.task}", "neither flying to nor waiting")
+
+
+def test_perturbation_draws_must_match_the_seed():
+    from hetuav_ros.core.config import Perturbation
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.planners import get_planner, run_episode
+
+    inst = generate_scenario("S1", 1)
+    pert = Perturbation(failure_prob=0.3, param_variation=0.3, dynamic_rate=0.3)
+    s = run_episode(inst, get_planner("greedy"), seed=4, perturbation=pert)
+    assert validate_schedule(inst, s) == []
+    wrong_seed = Schedule.from_dict(json.loads(s.to_json()))
+    wrong_seed.perturbation["seed"] = 5
+    problems = validate_schedule(inst, wrong_seed)
+    assert about(problems, "perturbation.uav_speed", "seed 5 draws") and about(problems, "perturbation.appear_time")
+    # A failure the seed did not draw and nothing injected, and a level changed after the fact.
+    u = next(i for i, t in enumerate(s.perturbation["failure_time"]) if t is None)
+    hidden = Schedule.from_dict(json.loads(s.to_json()))
+    hidden.perturbation["failure_time"][u] = 1e6
+    assert about(validate_schedule(inst, hidden), f"uav_{u}: perturbation.failure_time 1e+06", "never (none injected)")
+    level = Schedule.from_dict(json.loads(s.to_json()))
+    level.perturbation["param_variation"] = 0.1
+    assert about(validate_schedule(inst, level), "perturbation.task_duration", "seed 4 draws")
+    no_seed = Schedule.from_dict(json.loads(s.to_json()))
+    del no_seed.perturbation["seed"]
+    assert about(validate_schedule(inst, no_seed), "perturbation.seed = None", "cannot be re-derived")
+
+
+def test_injected_failures_are_kept_apart_and_validate():
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.core.simulator import Simulator
+    from hetuav_ros.planners import get_planner
+
+    inst = generate_scenario("S1", 2)
+    sim, planner = Simulator(inst, seed=0, failures={3: 4.0}), get_planner("greedy")
+    while not sim.done:
+        sim.act(planner.decide(sim.view()))
+    s = sim.schedule(planner={"name": "greedy"})
+    assert s.injected == {"failures": [{"uav": 3, "t": 4.0}]} and s.perturbation["failure_time"][3] == 4.0
+    again = Schedule.from_dict(json.loads(s.to_json()))
+    assert validate_schedule(inst, again) == []
+    again.injected = {"failures": []}  # the kill passed off as drawn
+    assert about(validate_schedule(inst, again), "uav_3: perturbation.failure_time 4", "never (none injected)")
+    again.injected = {"failures": [{"uav": 3, "t": 4.0}, {"uav": 3, "t": 5.0}]}
+    assert about(validate_schedule(inst, again), "uav_3 is injected a failure twice")
+
+
+def test_a_killed_uav_schedule_from_the_in_process_swarm_validates(monkeypatch):
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.ros import in_process
+    from hetuav_ros.transport.base import InProcessBus
+
+    inst = generate_scenario("S2", 0)
+    bus, worlds, killed = InProcessBus(), [], []
+    real = in_process.build_agents
+
+    def build(*a, **kw):
+        world, uavs = real(*a, **kw)
+        worlds.append(world)
+        return world, uavs
+
+    def kill_when_due():
+        if not killed and worlds[0].sim.t >= 5.0:
+            bus.kill("uav_3")
+            killed.append(worlds[0].sim.t)
+
+    monkeypatch.setattr(in_process, "build_agents", build)
+    res = in_process.run_mission(inst, bus=bus, planner="greedy", seed=0, on_round=kill_when_due)
+    assert killed and res.outcome == "success"
+    sched = Schedule.from_dict(json.loads(res.schedule.to_json()))
+    assert [f["uav"] for f in sched.injected["failures"]] == [3]
+    assert sched.perturbation["failure_time"][3] == sched.injected["failures"][0]["t"] >= 5.0
+    assert validate_schedule(inst, sched) == []

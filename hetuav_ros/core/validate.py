@@ -19,7 +19,24 @@ Rules checked (see ``hetuav_ros/core/schedule.py`` for the format):
   member's failure with the survivors no longer covering, runs never overlap, at most one
   completing run and none after it, no run (and no flight towards it) before it appears,
   status ``done`` iff it has a completing run; every execute segment belongs to a run;
-- outcome consistent with the timelines and events; stored metrics equal ``compute_metrics``.
+- outcome consistent with the timelines and events; stored metrics equal ``compute_metrics``;
+- the perturbation's draws: ``uav_speed``, ``task_duration``, ``failure_time`` and
+  ``appear_time`` are what ``simulator.draw_perturbation`` draws from ``perturbation.seed``
+  and its levels, a failure time earlier than the drawn one only where ``injected.failures``
+  declares it (a kill from outside);
+- CCT (``sim``): with ``sim.cct`` false there is no rollback event; with it on, each
+  rollback is of a task its UAV is flying to or waiting at then, and comes ``cct_min`` or
+  more after that approach began. Where the UAV's timeline ends its flight to / wait at the
+  task at the rollback (as the simulator records every rollback), the pre-lock is read from
+  it (the start of that flight, or of the wait when the UAV was already there) and the
+  rollback time must be the pre-lock time plus ``cct_countdown`` from the UAV's position
+  then, with the t_hist of that time re-derived from the task runs and the waits before
+  them (a gathering is the stretch of time some UAV waits at the task before its start).
+  Not checked: that a UAV which waited past its countdown did roll back (a commit's
+  pre-lock time is not recorded), and a rollback whose release the timeline does not show
+  is checked only against the bounds above. At an instant where a gathering's waits touch
+  (one wait ends as another begins) or a task starts as the UAV pre-locks, either reading
+  of t_hist is accepted.
 
 Two conventions of the simulator are accepted as valid:
 - a member that fails mid-run while the others still cover the requirement leaves the
@@ -37,9 +54,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import HetuavError
+from .config import Perturbation, SimConfig
 from .metrics import METRIC_KEYS, compute_metrics
 from .model import Instance
+from .rules import cct_countdown
 from .schedule import SEGMENT_KINDS, TASK_STATUSES, Schedule, Segment
+from .simulator import draw_perturbation
 
 MAX_LISTED = 10
 """How many problems ``ScheduleInvalid`` spells out in its message."""
@@ -117,6 +137,8 @@ class _Validator:
         inst = self.inst
         self.check_identity()
         self.read_perturbation()
+        self.read_injected()
+        self.check_draws()
         self.read_outcome()
         shape_ok = self.check_shapes()
         if not shape_ok:
@@ -129,6 +151,7 @@ class _Validator:
             if (u, k) not in self.claimed and not self.dropped_out(u, k, seg):
                 self.bad(f"{self.seg_name(u, k, seg)}: executes task {seg.target} but is part of no run of task {seg.target}")
         self.check_events()
+        self.check_cct()
         if check_metrics:
             self.check_metrics()
         return self.problems
@@ -222,6 +245,61 @@ class _Validator:
             for j, q in enumerate(self.duration):
                 if not self.close(q, float(inst.task_dur[j])):
                     self.bad(f"task {j}: actual duration {_fmt(q)} but param_variation is 0 and the nominal duration is {_fmt(float(inst.task_dur[j]))}")
+
+    def read_injected(self) -> None:
+        """``injected.failures``: failures from outside the draws, {uav: t}."""
+        self.injected: dict[int, float] = {}
+        inj = getattr(self.s, "injected", None)
+        if inj is None:
+            return
+        if not isinstance(inj, dict):
+            self.bad(f"injected = {inj!r} is not a mapping")
+            return
+        fails = inj.get("failures", [])
+        if not isinstance(fails, (list, tuple)):
+            self.bad(f"injected.failures = {fails!r} is not a list")
+            return
+        for i, f in enumerate(fails):
+            u, t = (f.get("uav"), f.get("t")) if isinstance(f, dict) else (None, None)
+            if not _is_index(u, self.inst.n) or not _finite(t) or t < 0:
+                self.bad(f"injected.failures[{i}] = {f!r}: expected {{\"uav\": a UAV id (0..{self.inst.n - 1}), "
+                         f"\"t\": a time >= 0}}")
+            elif u in self.injected:
+                self.bad(f"injected.failures[{i}]: uav_{u} is injected a failure twice")
+            else:
+                self.injected[int(u)] = float(t)
+
+    def check_draws(self) -> None:
+        """The recorded draws against what ``draw_perturbation`` draws from the seed and levels."""
+        pert = self.s.perturbation if isinstance(self.s.perturbation, dict) else {}
+        seed = pert.get("seed")
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+            self.bad(f"perturbation.seed = {seed!r} is not an integer: the draws cannot be re-derived")
+            return
+        levels = {k: pert[k] for k in Perturbation().to_dict() if k in pert}
+        try:
+            drawn = draw_perturbation(self.inst, Perturbation(**levels), int(seed))
+        except HetuavError as e:
+            self.bad(f"perturbation: {e}")
+            return
+        why = f"seed {int(seed)} draws"
+        for u in range(self.inst.n):
+            if not self.close(self.speed[u], float(drawn.speed[u])):
+                self.bad(f"uav_{u}: perturbation.uav_speed {_fmt(self.speed[u])} but {why} {_fmt(float(drawn.speed[u]))}")
+            want = min(float(drawn.failure_time[u]), self.injected.get(u, math.inf))
+            got = self.failure[u]
+            same = (got is None and math.isinf(want)) or (got is not None and math.isfinite(want) and self.close(got, want))
+            if not same:
+                src = f"injected {_fmt(self.injected[u])}" if u in self.injected else "none injected"
+                self.bad(f"uav_{u}: perturbation.failure_time {_fmt(got)} but {why} "
+                         f"{'never' if math.isinf(drawn.failure_time[u]) else _fmt(float(drawn.failure_time[u]))} ({src})")
+        for j in range(self.inst.p):
+            if not self.close(self.duration[j], float(drawn.duration[j])):
+                self.bad(f"task {j}: perturbation.task_duration {_fmt(self.duration[j])} but {why} "
+                         f"{_fmt(float(drawn.duration[j]))}")
+            if not self.close(self.appear[j], float(drawn.appear_time[j])):
+                self.bad(f"task {j}: perturbation.appear_time {_fmt(self.appear[j])} but {why} "
+                         f"{_fmt(float(drawn.appear_time[j]))}")
 
     def read_outcome(self) -> None:
         out = self.s.outcome if isinstance(self.s.outcome, dict) else {}
@@ -475,6 +553,132 @@ class _Validator:
         stated = self.s.outcome.get("rollbacks") if isinstance(self.s.outcome, dict) else None
         if isinstance(stated, (int, np.integer)) and stated != rollbacks:
             self.bad(f"outcome.rollbacks = {stated} but the events hold {rollbacks} rollback(s)")
+
+    def sim_config(self) -> SimConfig | None:
+        """The CCT parameters of ``sim`` as a SimConfig, or None (a problem is reported)."""
+        sim = self.s.sim if isinstance(self.s.sim, dict) else {}
+        params = {}
+        for key in ("alpha", "beta", "t_hist0", "cct_min"):
+            v = sim.get(key, getattr(SimConfig, key))
+            if not _finite(v) or v < 0:
+                self.bad(f"sim.{key} = {v!r}: expected a finite number >= 0")
+                return None
+            params[key] = float(v)
+        # cct=False: only the countdown's parameters are wanted here (its cct_min > 0 rule is the simulator's).
+        return SimConfig(cct=False, **params)
+
+    def check_cct(self) -> None:
+        """Rollbacks against ``sim.cct`` and Equation 5 (see the module docstring)."""
+        sim = self.s.sim if isinstance(self.s.sim, dict) else {}
+        cct = sim.get("cct", True)
+        rollbacks = [(i, ev) for i, ev in enumerate(self.s.events) if ev.kind == "rollback"]
+        if not isinstance(cct, bool):
+            self.bad(f"sim.cct = {cct!r}: expected true or false")
+            return
+        if not cct:
+            if rollbacks:
+                i, ev = rollbacks[0]
+                self.bad(f"sim.cct is false but the events hold {len(rollbacks)} rollback(s) "
+                         f"(events[{i}] at t = {_fmt(ev.t)}): without CCT no countdown expires")
+            return
+        cfg = self.sim_config()
+        if cfg is None or not rollbacks:
+            return
+        hist = self.gatherings()
+        for i, ev in rollbacks:
+            u, j = ev.uav, ev.task
+            if not (_is_index(u, self.inst.n) and _is_index(j, self.inst.p) and _finite(ev.t)) or u in self.broken:
+                continue  # reported by check_events / check_uav
+            self.check_rollback(i, u, j, float(ev.t), cfg, hist)
+
+    def gatherings(self) -> list[tuple[float, tuple[float, float]]]:
+        """Every task start (a run) in time order: (start, (gathering time with touching
+        waits joined, with them apart)); a gathering runs from the first arrival of the waits
+        that lead without a break to the start."""
+        waits: dict[int, list[tuple[float, float]]] = {}
+        for u, tl in enumerate(self.s.uavs):
+            if u in self.broken:
+                continue
+            for seg in tl.segments:
+                if seg.kind == "wait" and _is_index(seg.target, self.inst.p):
+                    waits.setdefault(int(seg.target), []).append((float(seg.start), float(seg.end)))
+        out = []
+        for j, rec in enumerate(self.s.tasks):
+            for run in rec.runs:
+                if not _finite(run.start):
+                    continue
+                s = float(run.start)
+                ws = [(a, e) for a, e in waits.get(j, []) if a <= s + self.tol]
+                out.append((s, tuple(s - self.first_arrival(ws, s, joined) for joined in (True, False))))
+        out.sort(key=lambda x: x[0])
+        return out
+
+    def first_arrival(self, waits: list[tuple[float, float]], s: float, joined: bool) -> float:
+        """Where the waits leading to a start at ``s`` began (``s`` if none did)."""
+        first = s
+        for a, e in waits:
+            if self.close(e, s) and a < first:
+                first = a
+        grown = True
+        while grown:
+            grown = False
+            for a, e in waits:
+                reaches = e >= first - self.tol if joined else e > first + self.tol
+                if a < first - self.tol and reaches and e <= s + self.tol:
+                    first, grown = a, True
+        return first
+
+    def t_hists(self, t: float, hist: list[tuple[float, tuple[float, float]]], t_hist0: float) -> set[float]:
+        """The t_hist a pre-lock at time ``t`` saw (``t_hist0`` before any start): every
+        reading the records allow."""
+        out = set()
+        for with_now in (False, True):
+            before = [g for s, g in hist if s < t - self.tol or (with_now and s <= t + self.tol)]
+            for k in (0, 1):
+                out.add(sum(g[k] for g in before) / len(before) if before else t_hist0)
+        return out
+
+    def check_rollback(self, i: int, u: int, j: int, t: float, cfg: SimConfig,
+                       hist: list[tuple[float, tuple[float, float]]]) -> None:
+        segs = self.s.uavs[u].segments
+        name = f"events[{i}] (rollback of uav_{u} from task {j} at t = {_fmt(t)})"
+        approach = [k for k, sg in enumerate(segs) if sg.kind in ("fly", "wait") and sg.target == j
+                    and sg.start <= t + self.tol and sg.end >= t - self.tol]
+        if not approach:
+            self.bad(f"{name}: uav_{u} is neither flying to nor waiting at task {j} then")
+            return
+        k = approach[-1]
+        first = k
+        while first > 0 and segs[first - 1].kind in ("fly", "wait") and segs[first - 1].target == j:
+            first -= 1
+        began = float(segs[first].start)
+        if t < began + cfg.cct_min - self.tol * max(1.0, t):
+            self.bad(f"{name}: {_fmt(t - began)} after uav_{u} set off for task {j} at {_fmt(began)}, "
+                     f"less than sim.cct_min {_fmt(cfg.cct_min)}")
+            return
+        seg = segs[k]
+        if not self.close(float(seg.end), t):
+            return  # the timeline does not show the release: only the bounds above
+        # The pre-lock: the start of the flight to the task, or of the wait when the UAV was
+        # there already. A wait after such a flight is its own pre-lock only when a re-plan
+        # point (a failure or appearance, sim.replan_on_events) released it on arrival.
+        prelocks = [(float(seg.start), seg.start_pos)]
+        if seg.kind == "wait" and k > 0 and segs[k - 1].kind == "fly" and segs[k - 1].target == j:
+            flight = (float(segs[k - 1].start), segs[k - 1].start_pos)
+            prelocks = [flight, *prelocks] if self.replan_at(float(seg.start)) else [flight]
+        want = sorted({t0 + cct_countdown(cfg, self.inst, u, j, np.asarray(pos, dtype=float), th)
+                       for t0, pos in prelocks for th in self.t_hists(t0, hist, cfg.t_hist0)})
+        if not any(self.close(t, w) for w in want):
+            t0, pos = prelocks[0]
+            self.bad(f"{name}: with sim.alpha {_fmt(cfg.alpha)}, beta {_fmt(cfg.beta)}, cct_min {_fmt(cfg.cct_min)} "
+                     f"the countdown of its pre-lock at t = {_fmt(t0)} from {_fmt(list(pos))} expires at "
+                     f"{' or '.join(_fmt(w) for w in want)}")
+
+    def replan_at(self, t: float) -> bool:
+        """Whether every UAV not executing was released at ``t`` (a re-plan point)."""
+        sim = self.s.sim if isinstance(self.s.sim, dict) else {}
+        return bool(sim.get("replan_on_events")) and any(
+            ev.kind in ("failure", "appear") and _finite(ev.t) and self.close(float(ev.t), t) for ev in self.s.events)
 
     def check_metrics(self) -> None:
         stored = self.s.metrics
