@@ -77,6 +77,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.model import Instance
+from ..core.rules import flight_times
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
 from .coalition import CoalitionTimeline, check_seed
@@ -181,23 +182,18 @@ class CbbaAgent:
     """One UAV in the auction: its bundle, path and its view (y, z, s) of every slot."""
 
     def __init__(self, uav: int, instance: Instance, slots: SlotTable, pos: np.ndarray, ready: float,
-                 t0: float, discount: float, bundle_limit: int, task_dist: np.ndarray | None = None):
-        """``task_dist``: (p, p) distances between tasks (computed here when not given)."""
-        if task_dist is None:
-            task_dist = np.linalg.norm(instance.task_pos[:, None, :] - instance.task_pos[None, :, :], axis=2)
+                 t0: float, discount: float, bundle_limit: int):
         self.uav = uav
         self.inst = instance
         self.slots = slots
         self.pos0 = np.asarray(pos, dtype=np.float64)
         self.ready0 = float(ready)
         self.t0 = float(t0)
-        self.speed = float(instance.uav_speed[uav])
         self.log_discount = float(np.log(discount))
         self.bundle_limit = bundle_limit
         self.can_fill = instance.uav_skills[uav][slots.skill] > 0   # (S,)
         # (p+1, p) flight times at nominal speed: from task a (row a) or from the start (row p) to task b
-        here_dist = np.linalg.norm(instance.task_pos - self.pos0, axis=1)
-        self.flight = np.vstack([task_dist, here_dist[None, :]]) / self.speed
+        self.flight = flight_times(instance, uav, np.vstack([instance.task_pos, self.pos0[None, :]]))[:, 1:]
         self.start_row = instance.p  # row of ``flight`` for the agent's start position
         S = len(slots)
         self.bids = np.zeros(S)                                   # y
@@ -391,8 +387,7 @@ def run_auction(timeline: CoalitionTimeline, graph: str = "full", discount: floa
     slots = SlotTable.for_tasks(inst, timeline.todo)
     uavs = [int(u) for u in np.flatnonzero(timeline.alive)]
     limit = len(slots) if bundle_limit is None else int(bundle_limit)
-    task_dist = np.linalg.norm(inst.task_pos[:, None, :] - inst.task_pos[None, :, :], axis=2)  # (p, p)
-    agents = [CbbaAgent(u, inst, slots, timeline.pos[u], timeline.ready[u], timeline.t0, discount, limit, task_dist)
+    agents = [CbbaAgent(u, inst, slots, timeline.pos[u], timeline.ready[u], timeline.t0, discount, limit)
               for u in uavs]
     neighbours = communication_graph(uavs, graph, seed, edge_prob) if uavs else {}
     diameter = graph_diameter(neighbours) if uavs else 0

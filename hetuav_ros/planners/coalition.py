@@ -5,7 +5,7 @@ It is the simulator's rule (``core.simulator``) at nominal speeds and durations:
 starts when the UAVs present cover its requirement, so a coalition starts at its last
 member's arrival and the others wait for it; the members execute for the task's duration
 and are then free at the task's position; every UAV ends its mission flying home. Flight
-times are distance / nominal speed (``model.travel_time``), tabulated once per timeline.
+times are distance / nominal speed (``rules.travel_time``), tabulated once per timeline.
 
 Distances are computed pair by pair exactly as the simulator computes them, so a plan
 followed unperturbed in plan mode takes exactly the planned times.
@@ -33,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.model import Instance, travel_time
+from ..core.model import Instance
+from ..core.rules import travel_time
 from ..core.simulator import StartState
 from .base import Plan
 
@@ -80,7 +81,7 @@ class Commit:
 
 def distance_table(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """(F, T) distance from each point of ``src`` (F, dim) to each point of ``dst`` (T, dim),
-    pair by pair as the simulator computes them (``model.travel_time``, over the distinct
+    pair by pair as the simulator computes them (``rules.travel_time``, over the distinct
     points only; vectorised norms differ in the last bit for some pairs)."""
     us, si = np.unique(src, axis=0, return_inverse=True)
     ud, di = np.unique(dst, axis=0, return_inverse=True)

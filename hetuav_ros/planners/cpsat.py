@@ -161,6 +161,7 @@ import numpy as np
 from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.model import Instance
+from ..core.rules import flight_times, travel_time
 from ..core.simulator import Simulator, StartState
 from .base import OfflinePlanner, Plan, PlanFollower, evaluate_plan, get_planner, register
 
@@ -445,19 +446,18 @@ def _residual(inst: Instance, start: StartState | None, scale: int, symmetry: bo
     needs = (inst.task_req > 0).astype(np.int64)  # (p, d)
     tpos = inst.task_pos
     speed = inst.uav_speed
-    dist_tasks = np.linalg.norm(tpos[:, None, :] - tpos[None, :, :], axis=2)  # (p, p)
     tt_tasks: dict[float, np.ndarray] = {}
     ready, tt_start, tt_home, tt_direct, cand = {}, {}, {}, {}, {}
     trivial = 0.0
     for u in uavs:
         v = float(speed[u])
         if v not in tt_tasks:
-            tt_tasks[v] = np.ceil(dist_tasks / v * scale).astype(np.int64)
+            tt_tasks[v] = np.ceil(flight_times(inst, u, tpos)[:, 1:] * scale).astype(np.int64)
         base = inst.uav_base[u]
         ready[u] = _ceil_ticks(float(ready_t[u]), scale)
-        d_start = np.linalg.norm(tpos - pos[u], axis=1) / v
-        d_home = np.linalg.norm(tpos - base, axis=1) / v
-        direct = float(np.linalg.norm(base - pos[u])) / v
+        d_start = flight_times(inst, u, pos[u])[1:]
+        d_home = flight_times(inst, u, base)[1:]
+        direct = travel_time(pos[u], base, v)
         tt_direct[u] = _ceil_ticks(direct, scale)
         trivial = max(trivial, float(ready_t[u]) + direct)
         cand[u] = [j for j in tasks if int(needs[j] @ skills[u]) > 0]

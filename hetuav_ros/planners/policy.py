@@ -15,9 +15,10 @@ Options (``get_planner("policy", ...)``, the spec ``policy:strategy=sample,n_sam
   - ``sample``: draw ``n_samples`` actions (N in 1, 5, 10, 20) from the policy's
     distribution; with one distinct candidate, take it; otherwise score each distinct
     candidate a by the critic's value of the POST-DECISION state, V(s'_a): the UAV's
-    own view with its choice applied as the simulator would apply it at once (task a's
-    remaining requirement lowered by the UAV's skills, the UAV flying to a, or home for
-    a = 0, with its remaining flight time), fed to the network as the UAV's next frame
+    own view with its choice applied as the simulator would apply it at once
+    (``rules.post_decision_view``: task a's remaining requirement lowered by the UAV's
+    skills, the UAV flying to a, or home for a = 0, with its remaining flight time; the
+    mask in the view's plan mode), fed to the network as the UAV's next frame
     from the LSTM state this decision produced. The candidate with the highest value is
     taken (ties: the more probable). All candidates are scored in one batched forward
     pass. Only the UAV's own knowledge is used, so the choice stays decentralised. N = 1
@@ -45,7 +46,8 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.observation import ObservationBuilder
-from ..core.view import FLYING, NO_TARGET, WAITING, UavView, legal_actions
+from ..core.rules import post_decision_view
+from ..core.view import UavView
 from ..policy.checkpoint import load_checkpoint
 from ..policy.features import collate
 from ..policy.numpy_policy import NumpyPolicy, softmax
@@ -196,29 +198,3 @@ def _p(probs: np.ndarray) -> np.ndarray:
     """float64 probabilities summing to 1 (numpy's choice is strict about the sum)."""
     p = probs.astype(np.float64)
     return p / p.sum()
-
-
-def post_decision_view(view: UavView, a: int) -> UavView:
-    """``view`` with UAV ``view.uav``'s action ``a`` applied, as the simulator applies it at once:
-    task a-1 pre-locked (its remaining requirement lowered by the UAV's skills) and the UAV
-    on its way there (or home for a = 0). Used to score candidates; changes nothing."""
-    u, inst = view.uav, view.instance
-    rem = view.task_remaining.copy()
-    state, target = view.uav_state.copy(), view.uav_target.copy()
-    rem_flight, waiting, rem_exec = view.uav_rem_flight.copy(), view.uav_waiting.copy(), view.uav_rem_exec.copy()
-    ft = view.flight_times()[a]
-    rem_exec[u] = 0.0
-    waiting[u] = 0.0
-    if a == 0:
-        target[u] = NO_TARGET
-    else:
-        j = a - 1
-        rem[j] = np.maximum(rem[j] - inst.uav_skills[u], 0)
-        target[u] = j
-    state[u] = FLYING if ft > 0 else WAITING
-    rem_flight[u] = ft
-    mask = legal_actions(view.task_status, rem, inst.uav_skills[u])
-    return UavView(instance=inst, t=view.t, uav=u, mask=mask, uav_pos=view.uav_pos, uav_state=state,
-                   uav_target=target, uav_rem_exec=rem_exec, uav_rem_flight=rem_flight, uav_waiting=waiting,
-                   task_status=view.task_status, task_remaining=rem, task_rem_exec=view.task_rem_exec,
-                   t_hist=view.t_hist)
