@@ -25,6 +25,23 @@ def processes_mentioning(text: str) -> list[int]:
     return found
 
 
+def start_mission(cmd: list[str], out: Path, timeout: float):
+    """Start the launcher ``cmd`` (its output folder ``out``) and return it once its world
+    reports the running phase (within ``timeout`` seconds); the launcher must still run."""
+    import subprocess
+    import time
+
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    status = out / "logs" / "world_sim.stdout"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and p.poll() is None:
+        if status.is_file() and '"phase": "running"' in status.read_text():
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, p.communicate()
+    return p
+
+
 @pytest.fixture
 def clean_machine(tmp_path):
     """A folder for one swarm run; afterwards no process of the run (their command lines

@@ -16,7 +16,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -28,7 +27,7 @@ from hetuav_ros.core.instance_io import load_instance  # noqa: E402
 from hetuav_ros.core.schedule import load_schedule  # noqa: E402
 from hetuav_ros.core.validate import validate_schedule  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-from conftest import check_killed_mission, processes_mentioning  # noqa: E402
+from conftest import check_killed_mission, processes_mentioning, start_mission  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "scripts" / "launch_swarm.py"
@@ -112,14 +111,7 @@ def test_ctrl_c_stops_every_zenoh_process(clean_machine):
     out = clean_machine / "run"
     cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy", "--transport",
            "zenoh", "--zenoh-router", "--time-mode", "free", "--time-scale", "0.5", "-o", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    status = out / "logs" / "world_sim.stdout"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and p.poll() is None:
-        if status.is_file() and '"phase": "running"' in status.read_text():
-            break
-        time.sleep(0.05)
-    assert p.poll() is None, p.communicate()
+    p = start_mission(cmd, out, 60)
     assert len(processes_mentioning(str(out))) >= 11  # the launcher, router, world and 9 UAVs
     p.send_signal(signal.SIGINT)
     stdout, stderr = p.communicate(timeout=30)

@@ -120,6 +120,17 @@ class SwarmResult:
     """The stats files the UAVs wrote at the end (``roles.UavRole.write_stats``), by UAV id."""
 
 
+def uav_leave_s() -> float:
+    """How long after the world's exit the launcher waits for the UAVs to leave by themselves:
+    a UAV's own rule when the world is gone (its liveliness lease runs out, then
+    ``WORLD_LOST_GRACE_S`` of silence) plus the bound on its clean-up (``CLEANUP_TIMEOUT_S``).
+    Those that heard the end leave at once."""
+    from ..transport.dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S
+    from .uav_agent import WORLD_LOST_GRACE_S  # no rclpy
+
+    return LIVELINESS_LEASE_S + WORLD_LOST_GRACE_S + CLEANUP_TIMEOUT_S
+
+
 def _pdeathsig() -> None:  # runs in the child between fork and exec
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
@@ -386,11 +397,19 @@ class Swarm:
         if self._reader is not None:
             self._reader.join(timeout=5)
         code = self.world.returncode
-        # The UAVs leave by themselves once they heard the end; give them a moment.
-        deadline = time.monotonic() + 5.0
+        # The UAVs leave by themselves once they heard the end, or by their own rule once the
+        # world is gone (it crashed, or was killed): wait long enough to see it.
+        wait_s = uav_leave_s()
+        deadline = time.monotonic() + wait_s
         for p in self.uavs.values():
             while p.poll() is None and time.monotonic() < deadline:
                 time.sleep(0.02)
+        stayed = [u for u, p in self.uavs.items() if p.poll() is None]
+        if stayed:
+            log.warning("%d UAV process(es) still running %.1f s after the world exited (%s): stopping them",
+                        len(stayed), wait_s, ", ".join(f"uav_{u}" for u in stayed[:10]))
+        elif code not in (0, 1):
+            log.info("the world exited %s: every UAV process left by itself", code)
         summary = None
         metrics = self.out / "metrics.json"
         if metrics.is_file():

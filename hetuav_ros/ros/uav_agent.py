@@ -99,6 +99,11 @@ def fleet_decision_timing(samples: dict[str, dict[str, list[float]]], expected: 
     return out
 
 
+WORLD_LOST_GRACE_S = 5.0
+"""A UAV stops by itself ("the world simulator is gone") once the world's liveliness is
+lost and the world has also been silent for this many seconds (``world_lost_grace``)."""
+
+
 class UavAgent:
     """UAV ``uav`` of one mission. Drive it with ``tick()`` (and the transport's
     ``spin_once``) until ``finished``."""
@@ -106,7 +111,7 @@ class UavAgent:
     def __init__(self, transport: Transport, instance: Instance, uav: int, planner: OnlinePlanner, *, run: str,
                  seed: int = 0, config: SimConfig | None = None, logger: logging.Logger | None = None,
                  recorder: Any = None, hello_period: float = 1.0, barrier_timeout: float = 3.0,
-                 world_timeout: float = 30.0, world_lost_grace: float = 5.0):
+                 world_timeout: float = 30.0, world_lost_grace: float = WORLD_LOST_GRACE_S):
         if not 0 <= uav < instance.n:
             raise ValueError(f"uav = {uav}: this instance has UAVs 0..{instance.n - 1}")
         if planner.kind != "online":

@@ -56,6 +56,9 @@ Kept at 0.5 s."""
 DEATH_GRACE_S = 0.45
 """How long a lost DDS liveliness must last before the world fails the UAV (``death_grace``).
 Lease + grace (0.95 s) bounds the notice of a killed UAV (target <= 1 s)."""
+CLEANUP_TIMEOUT_S = 10.0
+"""How long a node's rclpy clean-up may take before the process exits anyway
+(``ros2.run_node_main``; the launcher waits this long on top of a UAV's own leaving rule)."""
 
 
 def profile_path() -> Path:

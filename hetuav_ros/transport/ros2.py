@@ -33,7 +33,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from .base import OnAlive, OnMessage, Transport, matching
-from .dds import LIVELINESS_LEASE_S
+from .dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S
 
 TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world"}
 
@@ -197,10 +197,6 @@ def init(args: list[str] | None = None, domain_id: int | None = None):
     context = rclpy.Context()
     rclpy.init(args=args, context=context)
     return context
-
-
-CLEANUP_TIMEOUT_S = 10.0
-"""How long a node's rclpy clean-up may take before the process exits anyway (``run_node_main``)."""
 
 
 def exit_if_stuck(prog: str, timeout_s: float, code: int):
