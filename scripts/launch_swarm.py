@@ -140,8 +140,9 @@ def decision_timeout(args, planner: str) -> float:
             names.append(spec.name)
             spec = spec.inner
         return SEARCH_DECISION_TIMEOUT_S if any(n in SEARCH_PLANNERS for n in names) else DECISION_TIMEOUT_S
-    if not (0 < args.decision_timeout < float("inf")):
-        raise Usage(f"--decision-timeout = {args.decision_timeout}: expected a finite number of seconds > 0")
+    from hetuav_ros.ros.launch import check_options
+
+    check_options(decision_timeout=args.decision_timeout)
     return args.decision_timeout
 
 
@@ -194,12 +195,13 @@ def main(argv=None) -> int:
     from hetuav_ros.core.config import SimConfig
     from hetuav_ros.core.generator import generate_scenario
     from hetuav_ros.core.instance_io import load_instance, save_instance
-    from hetuav_ros.ros.launch import Swarm
+    from hetuav_ros.ros.launch import Swarm, check_options
 
     if (args.instance is None) == (args.scenario is None):
         raise Usage("give an INSTANCE file or --scenario (e.g. --scenario S2 --seed 0), not both")
-    if not (args.time_scale > 0 and args.time_scale < float("inf")):
-        raise Usage(f"--time-scale = {args.time_scale}: expected a finite number > 0")
+    check_options(timeout=args.timeout, discovery_timeout=args.discovery_timeout, death_grace=args.death_grace,
+                  time_scale=args.time_scale, domain_id=args.domain_id, seed=args.seed,
+                  instance_seed=args.instance_seed, kill_seed=args.kill_seed)
     instance = load_instance(args.instance) if args.instance else generate_scenario(
         args.scenario, args.seed if args.instance_seed is None else args.instance_seed)
     pert = perturbation_from_args(args)

@@ -13,7 +13,10 @@ LAUNCH = Path(__file__).resolve().parents[1] / "scripts" / "launch_swarm.py"
 
 @pytest.mark.parametrize("option,value", [("--failure-prob", "1.5"), ("--param-variation", "-0.1"),
                                           ("--dynamic-rate", "2"), ("--time-scale", "0"),
-                                          ("--decision-timeout", "0"), ("--decision-timeout", "inf")])
+                                          ("--decision-timeout", "0"), ("--decision-timeout", "inf"),
+                                          ("--timeout", "-1"), ("--timeout", "nan"), ("--discovery-timeout", "0"),
+                                          ("--death-grace", "-0.5"), ("--domain-id", "999"), ("--seed", "-1"),
+                                          ("--kill-seed", "-2")])
 def test_bad_option_is_one_line_naming_it(tmp_path, option, value):
     r = subprocess.run([sys.executable, str(LAUNCH), "--scenario", "S1", option, value, "-o", str(tmp_path / "run")],
                        capture_output=True, text=True, timeout=60)

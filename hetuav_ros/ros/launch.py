@@ -38,6 +38,7 @@ from __future__ import annotations
 import ctypes
 import json
 import logging
+import math
 import os
 import signal
 import subprocess
@@ -120,6 +121,35 @@ class SwarmResult:
     """The stats files the UAVs wrote at the end (``roles.UavRole.write_stats``), by UAV id."""
 
 
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+OPTION_RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "--timeout": (lambda v: _finite(v) and v > 0, "a finite number of seconds > 0"),
+    "--discovery-timeout": (lambda v: _finite(v) and v > 0, "a finite number of seconds > 0"),
+    "--decision-timeout": (lambda v: _finite(v) and v > 0, "a finite number of seconds > 0"),
+    "--death-grace": (lambda v: v is None or (_finite(v) and v >= 0), "a finite number of seconds >= 0"),
+    "--time-scale": (lambda v: _finite(v) and v > 0, "a finite number > 0"),
+    "--domain-id": (lambda v: v is None or (isinstance(v, int) and 0 <= v <= 232), "a ROS domain id in 0..232"),
+    "--seed": (lambda v: isinstance(v, int) and v >= 0, "an integer >= 0"),
+    "--instance-seed": (lambda v: v is None or (isinstance(v, int) and v >= 0), "an integer >= 0"),
+    "--kill-seed": (lambda v: v is None or (isinstance(v, int) and v >= 0), "an integer >= 0"),
+}
+"""What each of the launcher's numeric options accepts (``check_options``)."""
+
+
+def check_options(**values: Any) -> None:
+    """Raise ``InputError`` naming the first option whose value ``OPTION_RULES`` refuses; keyword
+    names are the options' without the dashes (``discovery_timeout=...``). Called before any
+    process starts."""
+    for key, v in values.items():
+        option = "--" + key.replace("_", "-")
+        ok, expected = OPTION_RULES[option]
+        if not ok(v):
+            raise InputError(option, v, f"expected {expected}")
+
+
 def uav_leave_s() -> float:
     """How long after the world's exit the launcher waits for the UAVs to leave by themselves:
     a UAV's own rule when the world is gone (its liveliness lease runs out, then
@@ -152,6 +182,8 @@ class Swarm:
                  place: Callable[[str], Placement] | None = None, dds_discovery: str = "simple"):
         if transport not in TRANSPORTS:
             raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
+        check_options(seed=seed, time_scale=time_scale, domain_id=domain_id, discovery_timeout=discovery_timeout,
+                      decision_timeout=decision_timeout, death_grace=death_grace)
         if dds_discovery not in DDS_DISCOVERY:
             raise InputError("--dds-discovery", dds_discovery, f"expected one of {', '.join(DDS_DISCOVERY)}")
         self.dds_discovery = dds_discovery
@@ -379,6 +411,7 @@ class Swarm:
     def wait(self, timeout: float) -> SwarmResult:
         """Follow the mission to its end (kills on the way); ``timeout`` wall seconds in all."""
         assert self.world is not None, "start() first"
+        check_options(timeout=timeout)
         t0 = time.monotonic()
         todo = list(self.kills)
         while self.world.poll() is None:
