@@ -33,7 +33,7 @@ Task row columns (``TASK_COLUMNS``; p rows, one per task, after the base row 0):
                        remaining execution time (``view.task_rem_exec``) instead, which is
                        what a deciding UAV can use; 0 for a done task
     2d+dim+1           ``t_flight``: estimated flight time from the observer to the task at
-                       the observer's nominal speed (distance / nominal speed)
+                       the observer's nominal speed (``rules.flight_times``)
     2d+dim+2           ``done``: 1 if the task is done
     2d+dim+3           ``t_gather``: an OPEN task's time until the UAVs pre-locked on it are
                        all there: the longest remaining flight time (nominal) of the alive
@@ -88,6 +88,7 @@ import numpy as np
 
 from .errors import InputError
 from .model import Instance
+from .rules import flight_times
 from .view import DONE, EXECUTING, FAILED, OPEN, RUNNING, UavView
 
 DEFAULT_WINDOW = 6
@@ -214,7 +215,6 @@ class ObservationBuilder:
         self._task_pos = np.asarray(instance.task_pos, dtype=np.float64)
         self._task_dur_s = np.asarray(instance.task_dur, dtype=np.float64) * inv
         self._base = np.asarray(instance.uav_base, dtype=np.float64)
-        self._inv_speed_s = inv / np.asarray(instance.uav_speed, dtype=np.float64)  # time_scale folded in
         self._inv = inv
         # Static part of a task frame: requirements (rows 1..p), zero elsewhere.
         self._task_static = np.zeros((s.task_rows, s.task_width), dtype=np.float32)
@@ -273,7 +273,7 @@ class ObservationBuilder:
         prev = self._last
         s = self.spec
         pos = view.uav_pos[u]
-        inv_speed = self._inv_speed_s[u]
+        flight = flight_times(self.instance, u, pos) * self._inv  # base, then each task
 
         # ---- tasks
         tasks = np.empty_like(prev.tasks)
@@ -292,7 +292,7 @@ class ObservationBuilder:
             ft[:, self._c_texec] = np.where(open_, self._task_dur_s, view.task_rem_exec * (self._inv * running))
         else:
             ft[:, self._c_texec] = self._task_dur_s * open_
-        ft[:, self._c_tflight] = np.sqrt(np.einsum("ij,ij->i", delta, delta)) * inv_speed
+        ft[:, self._c_tflight] = flight[1:]
         ft[:, self._c_done] = st == DONE
         tgt = view.uav_target
         tgt0 = np.maximum(tgt, 0)  # NO_TARGET (-1) indexes task 0; masked out by on_task
@@ -308,7 +308,7 @@ class ObservationBuilder:
             ft[~vis] = 0.0
         bdelta = self._base[u] - pos
         f[0, self._c_tpos] = bdelta
-        f[0, self._c_tflight] = np.sqrt(bdelta @ bdelta) * inv_speed
+        f[0, self._c_tflight] = flight[0]
 
         # ---- UAVs
         uavs = np.empty_like(prev.uavs)
