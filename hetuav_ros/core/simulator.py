@@ -127,6 +127,7 @@ class Simulator:
         ``start``: simulate the residual mission from a mid-mission state instead of t = 0."""
         self.inst = instance
         self._start_state = start
+        self._from_view: UavView | None = None
         self._explicit_failures = dict(failures or {})
         for u, tf in self._explicit_failures.items():
             if not isinstance(u, (int, np.integer)) or not 0 <= u < instance.n:
@@ -155,7 +156,6 @@ class Simulator:
         self.t0 = np.zeros(n)                    # current segment start time
         self.t1 = np.zeros(n)                    # arrival time of a flight / end of an execution
         self.deadline = np.full(n, _INF)         # CCT countdown expiry
-        self.epoch = np.zeros(n, dtype=np.int64)  # the epoch field of EXPIRE events (0; unused: rules.countdown_status)
         self.fly_epoch = np.zeros(n, dtype=np.int64)  # invalidates stale ARRIVE events
         self.prelock = np.full(n, NO_TARGET, dtype=np.int64)
         self.prelock_stamp = np.zeros(n, dtype=np.int64)  # task_starts of the pre-locked task when taken
@@ -196,6 +196,9 @@ class Simulator:
             if math.isfinite(self.failure_time[u]):
                 self._push(self.failure_time[u], _FAIL, u, 0)
         st = self._start_state
+        if self._from_view is not None:
+            self._restore_view(self._from_view)
+            return
         if st is None:
             self._free(list(range(n)))
         else:
@@ -212,6 +215,92 @@ class Simulator:
             self._fail_uncoverable([])  # tasks the survivors cannot cover are out of the mission
             self._free([u for u in range(n) if st.alive[u] and st.uav_ready[u] <= self.t])
         self._advance()
+
+    @classmethod
+    def from_view(cls, view: UavView, config: SimConfig | None = None, seed: int = 0) -> "Simulator":
+        """A model of the world as UAV ``view.uav`` knows it, to search on (the look-ahead planner).
+
+        Built from the view alone: every UAV where the view places it, in its state, with its
+        target and pre-lock (flying UAVs arrive after their remaining flight time at nominal
+        speed; waiting ones have waited ``uav_waiting``; executing ones are busy for
+        ``uav_rem_exec``), running tasks ending after ``task_rem_exec``, open tasks with the
+        pre-locks on them, and the gathering history behind ``t_hist``. Countdowns expire at
+        ``view.uav_deadline`` where the view carries them, else as if the UAV pre-locked now
+        from where it is. Speeds and durations are nominal; nothing is perturbed; tasks the
+        view does not see (hidden) are not in the model. ``deciding`` is ``view.uav``; the
+        other UAVs freed at this instant (no target, nothing left of their segment) decide
+        after it, by id. The model's rules are the simulator's: it IS the simulator."""
+        sim = cls.__new__(cls)
+        sim.inst = view.instance
+        sim._start_state = None
+        sim._explicit_failures = {}
+        sim.cfg = config or SimConfig()
+        sim.pert = Perturbation()
+        sim.seed = int(seed)
+        sim.t_limit = sim.cfg.t_limit if sim.cfg.t_limit is not None else sim.inst.t_limit
+        sim._from_view = view
+        sim._reset()
+        return sim
+
+    def _restore_view(self, view: UavView) -> None:
+        """Set the state of ``from_view`` (see there); the queue holds what the view implies."""
+        inst, t = self.inst, float(view.t)
+        self.t = t
+        status = np.asarray(view.task_status, dtype=np.int64)
+        self.task_status = np.where(status == HIDDEN, DONE, status)
+        started = int(np.sum((status == RUNNING) | (status == DONE)))
+        self.gather_count = started
+        self.gather_sum = float(view.t_hist) * started
+        deadlines = view.uav_deadline
+        pending: list[int] = []
+        for w in range(inst.n):
+            st, j, pos = int(view.uav_state[w]), int(view.uav_target[w]), np.asarray(view.uav_pos[w], dtype=np.float64)
+            self.t0[w] = self.t1[w] = t
+            self.from_pos[w] = self.to_pos[w] = pos
+            if st == FAILED:
+                self.state[w] = FAILED
+                self._open_kind[w] = None
+                continue
+            live = j != NO_TARGET and st in (FLYING, WAITING) and self.task_status[j] == OPEN
+            if live:
+                self.prelock[w] = self.target[w] = j
+                self.supply[j] += inst.uav_skills[w]
+                if self.cfg.cct:
+                    known = deadlines is not None and math.isfinite(float(deadlines[w]))
+                    dl = float(deadlines[w]) if known else t + cct_countdown(self.cfg, inst, w, j, pos, self.t_hist)
+                    self.deadline[w] = max(dl, t)
+                    self._push(self.deadline[w], _EXPIRE, w, 0)  # judged by countdown_status
+                if st == FLYING and float(view.uav_rem_flight[w]) > 0:
+                    self._fly(w, pos, inst.task_pos[j], j)
+                else:
+                    self._begin(w, WAITING, "wait", inst.task_pos[j], j)
+                    self.t0[w] = t - float(view.uav_waiting[w])
+                    self.present[j].add(w)
+                    self.first_arrival[j] = min(self.first_arrival[j], self.t0[w])
+                    self._to_check.add(j)
+            elif st == EXECUTING and j != NO_TARGET and self.task_status[j] == RUNNING:
+                self._begin(w, EXECUTING, "execute", inst.task_pos[j], j)
+                self.target[w] = j
+                self.coalition[j].append(w)
+            elif st == FLYING and j == NO_TARGET and float(view.uav_rem_flight[w]) > 0:
+                self._fly(w, pos, inst.uav_base[w], NO_TARGET)
+            elif st == AT_BASE:
+                self._begin(w, AT_BASE, "base", pos, NO_TARGET)
+            else:  # freed at this instant, about to decide (like ``_stop_here``)
+                self._begin(w, st, "idle", pos, NO_TARGET)
+                pending.append(w)
+        for j in np.flatnonzero(self.task_status == RUNNING):
+            j = int(j)
+            end = t + float(view.task_rem_exec[j])
+            self.run_start[j] = end - float(inst.task_dur[j])
+            self.run_end[j] = end
+            for w in self.coalition[j]:
+                self.t1[w] = end
+            self._push(end, _TASK_DONE, j, int(self.task_epoch[j]))
+        u = int(view.uav)
+        self._pending = [u] + [w for w in pending if w != u]
+        self._wake_check = True
+        self._from_view = None  # forks need not copy it
 
     def _draw_perturbations(self) -> None:
         """The seed's draws (``draw_perturbation``); explicit failures (kills, tests) on top,
@@ -283,7 +372,7 @@ class Simulator:
             uav_pos=pos, uav_state=st.copy(), uav_target=self.target.copy(),
             uav_rem_exec=rem_exec, uav_rem_flight=rem_flight, uav_waiting=waiting,
             task_status=self.task_status.copy(), task_remaining=remaining,
-            task_rem_exec=task_rem_exec, t_hist=self.t_hist,
+            task_rem_exec=task_rem_exec, t_hist=self.t_hist, uav_deadline=self.deadline.copy(),
         )
 
     def act(self, action: int) -> None:

@@ -55,6 +55,10 @@ class UavView:
     """(p,) float: remaining execution time of a running task (0 otherwise)."""
     t_hist: float
     """Running average gathering time (CCT, Equation 5)."""
+    uav_deadline: np.ndarray | None = None
+    """(n,) float: simulation time at which each UAV's CCT countdown expires (inf: no live
+    countdown); None where the source does not know them. The simulator knows them; a UAV
+    node hears them in the others' pre-lock broadcasts."""
 
     @property
     def pos(self) -> np.ndarray:

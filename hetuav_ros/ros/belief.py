@@ -121,6 +121,14 @@ class Belief:
         supply = prelock_supply(inst, [self.live_prelock(w, intents[w]) for w in range(inst.n)])
         return remaining_requirement(inst.task_req, supply, np.asarray(self.world.task_status))
 
+    def deadlines(self, intents: list[UavBroadcast | None]) -> np.ndarray:
+        """(n,) each UAV's countdown expiry as it broadcast it with its live pre-lock (inf: none)."""
+        out = np.full(self.inst.n, np.inf)
+        for w, msg in enumerate(intents):
+            if msg is not None and msg.deadline is not None and self.live_prelock(w, msg) != NO_TARGET:
+                out[w] = float(msg.deadline)
+        return out
+
     def view(self, upto=None) -> UavView:
         """This UAV's view now, in the core's terms (``UavView``); ``upto``: see the module."""
         ws = self.world
@@ -141,5 +149,5 @@ class Belief:
             uav_waiting=np.asarray(ws.uav_waiting, dtype=np.float64),
             task_status=status, task_remaining=remaining,
             task_rem_exec=np.asarray(ws.task_rem_exec, dtype=np.float64),
-            t_hist=float(ws.t_hist),
+            t_hist=float(ws.t_hist), uav_deadline=self.deadlines(intents),
         )
