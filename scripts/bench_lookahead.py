@@ -4,7 +4,7 @@
     # decision cost, side by side: the policy's greedy decision, then the look-ahead's
     python3 scripts/bench_lookahead.py cost --scenario S2 --instances 0-9 \\
         --specs policy lookahead --out out/la-cost-S2
-    # mean makespan against budget, and its plot
+    # mean makespan and decision cost against budget (the policy first, as the reference), and a plot
     python3 scripts/bench_lookahead.py budget --scenarios S1 S2 --instances 0-9 \\
         --budgets 1 4 16 64 256 --out out/la-budget
     # ablation: the learned policy's share (same budget, same episodes)
@@ -49,6 +49,8 @@ def main(argv=None) -> int:
     b.add_argument("--scenarios", nargs="+", default=["S1", "S2"])
     b.add_argument("--budgets", nargs="+", type=int, default=[1, 4, 16, 64, 256])
     b.add_argument("--spec", default="lookahead", help="the spec whose budget varies (default lookahead)")
+    b.add_argument("--reference", default="policy",
+                   help="a spec run on the same episodes first, the cost ratios' denominator (default policy)")
     for p in (c, b):
         p.add_argument("--instances", type=instance_range, default=instance_range("0-9"))
         p.add_argument("--seed", type=int, default=0)
@@ -66,11 +68,11 @@ def main(argv=None) -> int:
             text = head + f"{args.scenario}, instances {args.instances[0]}-{args.instances[-1]}:\n\n" + cost_table(rows)
         else:
             sep = "," if ":" in args.spec else ":"
-            specs = [f"{args.spec}{sep}budget={k}" for k in args.budgets]
+            specs = [args.reference] + [f"{args.spec}{sep}budget={k}" for k in args.budgets]
             results, rows = {}, []
             for s in args.scenarios:
                 runs = run_specs(s, args.instances, specs, args.seed, progress)
-                results[s] = {k: float(sum(r.makespan) / len(r.makespan)) for k, r in zip(args.budgets, runs)}
+                results[s] = {k: float(sum(r.makespan) / len(r.makespan)) for k, r in zip(args.budgets, runs[1:])}
                 rows += [{"scenario": s, **r.row()} for r in runs]
             write_json(args.out / "results.json", rows)
             plot_budget(results, args.out / "budget.png")

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The README's main job: a decentralised S2 mission (seed 0): 15 UAV node processes and the
-# world simulator over ROS 2 (DDS confined to loopback), each UAV deciding with the shipped
-# policy (greedy when no policy has been shipped yet), recorded for Rerun.
+# world simulator over ROS 2 (DDS confined to loopback), each UAV deciding with the
+# look-ahead planner (decision-time search on its own model of the world; docs/LOOKAHEAD.md),
+# the best decentralised planner measured (docs/BENCHMARKS.md), recorded for Rerun.
 #
-#   bash scripts/run_mission.sh [extra launch_swarm.py options, e.g. --kill uav_3@5.0]
+#   bash scripts/run_mission.sh [extra launch_swarm.py options, e.g. --kill uav_3@5.0,
+#                                 or --planner policy for the shipped policy]
 #
 # Sets up .venv (scripts/setup_env.sh, idempotent), launches the swarm, prints the metrics,
 # and writes under out/mission/: schedule.json (validated), metrics.json, mission.rrd
@@ -26,7 +28,7 @@ fi
 OUT=out/mission
 mkdir -p "$OUT"
 .venv/bin/hetuav gen --scenario S2 --seed 0 -o "$OUT/instance.json" >/dev/null
-"$PY" scripts/launch_swarm.py "$OUT/instance.json" --seed 0 --planner auto \
+"$PY" scripts/launch_swarm.py "$OUT/instance.json" --seed 0 --planner lookahead \
     --record "$OUT/mission.rrd" -o "$OUT" "$@"
 .venv/bin/hetuav show "$OUT/instance.json" "$OUT/schedule.json" --gantt "$OUT/gantt.png" >/dev/null
 

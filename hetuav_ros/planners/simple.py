@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..core.model import Instance
@@ -81,37 +79,36 @@ class EarliestStartPlanner(OnlinePlanner):
         if not legal[1:].any():
             return 0
         inst, u, t = view.instance, int(view.uav), float(view.t)
-        ft = view.flight_times()[1:]                                  # (p,)
-        tasks = np.flatnonzero(legal[1:])
-        targets = view.uav_target
+        tasks = np.flatnonzero(legal[1:])                              # (T,) legal task ids
+        own = t + view.flight_times()[1:][tasks]                       # (T,) own arrival
+        # the pre-locked UAVs' arrivals: the latest remaining flight of those heading to j
         alive = view.uav_state != FAILED
-        # uncommitted UAVs: where and when each is free (executing: at its task, when done)
-        free_at = t + np.where(view.uav_state == EXECUTING, view.uav_rem_exec, 0.0)
-        uncommitted = alive & (targets == NO_TARGET) | (alive & (view.uav_state == EXECUTING))
-        uncommitted[u] = False
-        cand = np.flatnonzero(uncommitted)
-        dist = np.linalg.norm(inst.task_pos[tasks][:, None, :] - view.uav_pos[cand][None, :, :], axis=2)
-        arrive = free_at[cand][None, :] + dist / inst.uav_speed[cand][None, :]   # (tasks, cand)
-        best_key, best = None, 0
-        skills = inst.uav_skills
-        for i, j in enumerate(tasks):
-            start = t + ft[j]
-            pre = np.flatnonzero((targets == j) & alive)
-            pre = pre[pre != u]
-            if pre.size:
-                start = max(start, t + float(view.uav_rem_flight[pre].max()))
-            missing = np.maximum(view.task_remaining[j] - skills[u], 0)
-            if missing.any():
-                for c in np.argsort(arrive[i], kind="stable"):
-                    w = cand[c]
-                    if (missing & skills[w]).any():
-                        missing = np.maximum(missing - skills[w], 0)
-                        start = max(start, float(arrive[i, c]))
-                        if not missing.any():
-                            break
-                if missing.any():
-                    start = math.inf
-            key = (start, start + float(inst.task_dur[j]), float(ft[j]), int(j))
-            if best_key is None or key < best_key:
-                best_key, best = key, int(j) + 1
-        return best
+        heading = alive & (view.uav_target != NO_TARGET)
+        heading[u] = False
+        latest = np.full(inst.p, -np.inf)
+        np.maximum.at(latest, view.uav_target[heading], view.uav_rem_flight[heading])
+        start = np.maximum(own, t + latest[tasks])
+        # what the UAV leaves missing, covered by uncommitted UAVs in arrival order: skill k's
+        # r-th unit comes with the r-th earliest arrival among the UAVs that have k
+        missing = np.maximum(view.task_remaining[tasks] - inst.uav_skills[u], 0)   # (T, d)
+        if missing.any():
+            executing = view.uav_state == EXECUTING
+            free = alive & ((view.uav_target == NO_TARGET) | executing)
+            free[u] = False
+            cand = np.flatnonzero(free)
+            if cand.size:
+                ready = t + np.where(executing[cand], view.uav_rem_exec[cand], 0.0)           # (C,)
+                dist = np.linalg.norm(inst.task_pos[tasks][:, None, :] - view.uav_pos[cand][None, :, :], axis=2)
+                arrive = ready[None, :] + dist / inst.uav_speed[cand][None, :]                # (T, C)
+                has = inst.uav_skills[cand].astype(bool)                                     # (C, d)
+                by_skill = np.sort(np.where(has[None], arrive[:, :, None], np.inf), axis=1)  # (T, C, d)
+                r = np.clip(missing - 1, 0, cand.size - 1)
+                kth = np.take_along_axis(by_skill, r[:, None, :], axis=1)[:, 0, :]            # (T, d)
+                kth = np.where(missing > cand.size, np.inf, kth)
+            else:
+                kth = np.full(missing.shape, np.inf)
+            cover = np.where(missing > 0, kth, -np.inf).max(axis=1)
+            start = np.maximum(start, cover)
+        # smallest start, then earliest finish, then shortest flight, then lowest id
+        order = np.lexsort((tasks, own, start + inst.task_dur[tasks], start))
+        return int(tasks[order[0]]) + 1
