@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from hetuav_ros.core.testsets import load_testset  # noqa: E402
 from hetuav_ros.planners import planner_from_spec  # noqa: E402
-from hetuav_ros.planners.base import run_episode  # noqa: E402
+from hetuav_ros.planners.episode import run_episode  # noqa: E402
 from hetuav_ros.ros.in_process import run_mission  # noqa: E402
 from hetuav_ros.ros.world_agent import FREE  # noqa: E402
 

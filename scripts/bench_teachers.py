@@ -28,7 +28,8 @@ from hetuav_ros.core.config import SimConfig  # noqa: E402
 from hetuav_ros.core.generator import generate_scenario  # noqa: E402
 from hetuav_ros.core.testsets import TRAINING_SEED_LIMIT  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-from hetuav_ros.planners.base import OfflinePlanner, PlanTeacher  # noqa: E402
+from hetuav_ros.planners.base import OfflinePlanner  # noqa: E402
+from hetuav_ros.planners.follow import PlanTeacher  # noqa: E402
 from hetuav_ros.planners.spec import planner_from_spec  # noqa: E402
 
 

@@ -16,7 +16,8 @@ from hetuav_ros.core.metrics import METRIC_KEYS
 from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.core import testsets
 from hetuav_ros.core.validate import validate_schedule
-from hetuav_ros.planners.base import OfflinePlanner, OnlinePlanner, Plan, PlanFollower, register
+from hetuav_ros.planners.base import OfflinePlanner, OnlinePlanner, Plan, register
+from hetuav_ros.planners.follow import PlanFollower
 from hetuav_ros.planners.replan import ReplanningFollower, run_episode_replanning
 
 
@@ -247,7 +248,7 @@ def test_replanning_follower_plans_only_visible_tasks_and_replans_when_one_appea
 
 
 def test_replanning_is_the_plain_run_without_perturbation():
-    from hetuav_ros.planners.base import run_episode
+    from hetuav_ros.planners.episode import run_episode
 
     inst = load_instance(testsets.testset_path("S1", 2))
     a = run_episode_replanning(inst, FirstFit(), seed=1)

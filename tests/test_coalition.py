@@ -14,7 +14,7 @@ from hetuav_ros.core.errors import InputError
 from hetuav_ros.core.generator import generate
 from hetuav_ros.core.model import Instance, Task, UavType, travel_time
 from hetuav_ros.core.simulator import StartState
-from hetuav_ros.planners.base import evaluate_plan
+from hetuav_ros.planners.follow import evaluate_plan
 from hetuav_ros.planners.coalition import CoalitionTimeline, Commit, check_seed, check_start
 
 A, B, AB = (1, 0), (0, 1), (1, 1)

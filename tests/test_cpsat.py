@@ -18,7 +18,7 @@ from hetuav_ros.core.simulator import StartState
 from hetuav_ros.core.testsets import load_testset
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.planners import Plan, get_planner, run_episode
-from hetuav_ros.planners.base import evaluate_plan
+from hetuav_ros.planners.follow import evaluate_plan
 from schedule_builders import tiny_instance
 
 TIME_LIMIT = 10.0

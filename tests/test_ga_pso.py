@@ -19,7 +19,8 @@ from hetuav_ros.core.simulator import StartState
 from hetuav_ros.core.testsets import load_testset
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.planners.base import Plan, evaluate_plan
+from hetuav_ros.planners.base import Plan
+from hetuav_ros.planners.follow import evaluate_plan
 from hetuav_ros.planners.decoding import Decoder, keys_from_order, order_from_keys
 
 SMALL = {"pop_size": 8, "n_gen": 4}

@@ -13,7 +13,7 @@ from hetuav_ros.core.simulator import StartState
 from hetuav_ros.core.testsets import load_testset
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.planners.base import evaluate_plan
+from hetuav_ros.planners.follow import evaluate_plan
 from hetuav_ros.planners.cbba import (_LEAVE as LEAVE, _NONE as NONE, _RESET as RESET, _SAME as SAME,
                                       _SELF as SELF, _TABLE1, _THIRD as THIRD, _UPDATE as UPDATE, _YOU as YOU,
                                       NO_WINNER, CbbaPlanner, commit_paths, communication_graph,

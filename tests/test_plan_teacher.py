@@ -13,7 +13,8 @@ from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.core.view import DONE
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.planners.base import OfflinePlanner, Plan, PlanTeacher
+from hetuav_ros.planners.base import OfflinePlanner, Plan
+from hetuav_ros.planners.follow import PlanTeacher
 from hetuav_ros.planners.spec import planner_from_spec
 from hetuav_ros.policy.improve import planner_teacher
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hetuav_ros.core.errors import InputError
-from hetuav_ros.planners.base import PlanTeacher
+from hetuav_ros.planners.follow import PlanTeacher
 from hetuav_ros.planners.spec import PlannerSpec, format_spec, parse_spec, planner_from_spec
 
 

@@ -104,7 +104,7 @@ def test_a_plan_teacher_per_episode_slot():
     the teacher's own run of that instance (one shared teacher would mix up the plans)."""
     from hetuav_ros.core.generator import generate_scenario
     from hetuav_ros.planners import run_episode
-    from hetuav_ros.planners.base import PlanTeacher
+    from hetuav_ros.planners.follow import PlanTeacher
     from hetuav_ros.planners.decoding import DispatchPlanner
 
     cfg = small_cfg("--scenarios", "S1,S2")

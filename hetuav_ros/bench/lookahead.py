@@ -23,7 +23,8 @@ import numpy as np
 
 from ..core.testsets import make_testset_instance, testset_name
 from ..core.view import UavView
-from ..planners.base import OnlinePlanner, run_episode
+from ..planners.base import OnlinePlanner
+from ..planners.episode import run_episode
 from ..planners.spec import planner_from_spec
 
 

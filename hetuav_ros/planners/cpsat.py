@@ -163,7 +163,8 @@ from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.rules import flight_times, travel_time
 from ..core.simulator import Simulator, StartState
-from .base import OfflinePlanner, Plan, PlanFollower, evaluate_plan, get_planner, register
+from .base import OfflinePlanner, Plan, get_planner, register
+from .follow import PlanFollower, evaluate_plan
 
 @dataclass
 class _Residual:

@@ -45,7 +45,8 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import StartState
-from .base import OfflinePlanner, Plan, evaluate_plan, register
+from .base import OfflinePlanner, Plan, register
+from .follow import evaluate_plan
 from .coalition import CoalitionTimeline, check_seed
 
 if TYPE_CHECKING:

@@ -22,7 +22,7 @@ task that appears mid-mission is never visited. So, when a perturbation is activ
   new sequences. At t = 0 a plan is made only for the tasks visible then.
 
 ``run_episode_replanning`` runs one such episode. The benchmark harness runs it for an
-offline planner whenever ``perturbation.any``, and ``run_episode`` (``planners/base.py``)
+offline planner whenever ``perturbation.any``, and ``run_episode`` (``planners/episode.py``)
 is meant to delegate to it in the same case. With no perturbation the episode is exactly
 ``run_episode``'s (one plan, no re-plan point ever fires).
 Solve time covers every plan; ``schedule.planner["info"]`` holds the first plan's info
@@ -41,7 +41,8 @@ from ..core.model import Instance
 from ..core.schedule import Schedule
 from ..core.simulator import Simulator, StartState
 from ..core.view import EXECUTING, FAILED, HIDDEN, OPEN, RUNNING, UavView
-from .base import OfflinePlanner, OnlinePlanner, Plan, PlanFollower
+from .base import OfflinePlanner, OnlinePlanner, Plan
+from .follow import PlanFollower
 
 
 class ReplanningFollower(OnlinePlanner):

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..core.errors import InputError
-from .base import OfflinePlanner, OnlinePlanner, PlanTeacher, get_planner
+from .base import OfflinePlanner, OnlinePlanner, get_planner
+from .follow import PlanTeacher
 
 FIELD = "planner"
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]*\Z")

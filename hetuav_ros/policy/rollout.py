@@ -19,7 +19,7 @@ end, the best kept), for approximate policy iteration.
 
 ``teacher="greedy"`` takes the greedy planner's actions instead (imitation warm start);
 ``teacher="online:ga:n_gen=10"`` follows an offline planner's plan under the online rules
-(``planners.base.PlanTeacher``); any planner spec of an online planner works. The policy still runs, so values and states are recorded
+(``planners.follow.PlanTeacher``); any planner spec of an online planner works. The policy still runs, so values and states are recorded
 the same way. With ``teacher_p`` < 1 (DAgger, Ross et al. 2011) each decision executes the
 teacher's action only with that probability and the policy's own sampled action otherwise;
 the teacher's action is recorded as the label either way, so the policy learns what the
