@@ -236,11 +236,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    """Hand over to the trainer's own command line (hetuav_ros/policy/ppo.py)."""
+    """Hand over to the trainer's own command line (hetuav_ros/training/ppo.py)."""
     import importlib.util
     if importlib.util.find_spec("torch") is None:
         raise CliError("train needs torch; run: bash scripts/setup_env.sh policy")
-    from .policy.ppo import main as train_main
+    from .training.ppo import main as train_main
     try:
         return train_main(args.train_args)
     except SystemExit as e:  # the trainer's argparse: --help, usage errors

@@ -6,7 +6,7 @@
 
 On generated instances with TRAINING seeds ``--first-seed`` + k (default 950 000 + k, the
 confirmation seeds of ``compare_policies.py``; never test sets), runs greedy inference of
-the policy and the mission in which every decision follows ``policy.improve.RolloutTeacher``
+the policy and the mission in which every decision follows ``training.improve.RolloutTeacher``
 (centralised look-ahead: the policy's top-k actions each played out greedily). Prints the
 mean makespans, the paired difference (mean +- 95 % half-width), how many decisions the
 teacher changed, and the seconds per mission.
@@ -29,7 +29,7 @@ from compare_policies import add_episode_args, episode_args, paired  # noqa: E40
 from hetuav_ros.core.errors import InputError  # noqa: E402
 from hetuav_ros.core.generator import generate_scenario  # noqa: E402
 from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-from hetuav_ros.policy.improve import RolloutTeacher, rollout_episode  # noqa: E402
+from hetuav_ros.training.improve import RolloutTeacher, rollout_episode  # noqa: E402
 from hetuav_ros.policy.numpy_policy import load_policy  # noqa: E402
 
 

@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import torch  # noqa: E402
 
 from hetuav_ros.core.errors import InputError  # noqa: E402
-from hetuav_ros.policy import ppo  # noqa: E402
+from hetuav_ros.training import ppo  # noqa: E402
 from hetuav_ros.policy.checkpoint import load_checkpoint  # noqa: E402
 from hetuav_ros.policy.network import model_from_checkpoint  # noqa: E402
 from hetuav_ros.planners.policy import limit_blas_threads  # noqa: E402
-from hetuav_ros.policy.rollout import RolloutWorker  # noqa: E402
+from hetuav_ros.training.rollout import RolloutWorker  # noqa: E402
 
 BOOST = 5.0  # marks a changed label (weight > 1)
 

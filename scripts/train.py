@@ -9,7 +9,7 @@ Example (S1/S2 mix, imitation warm start, checkpoints in runs/s12/):
 
 import sys
 
-from hetuav_ros.policy.ppo import main
+from hetuav_ros.training.ppo import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -9,7 +9,7 @@ import pytest
 from pettingzoo.test import api_test, seed_test
 
 from hetuav_ros.core.config import Perturbation, SimConfig
-from hetuav_ros.core.env import HetuavEnv
+from hetuav_ros.training.env import HetuavEnv
 from hetuav_ros.core.errors import InputError
 from hetuav_ros.core.generator import generate
 from hetuav_ros.core.model import Instance, Task, UavType

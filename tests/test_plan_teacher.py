@@ -16,7 +16,7 @@ from hetuav_ros.planners import get_planner, run_episode
 from hetuav_ros.planners.base import OfflinePlanner, Plan
 from hetuav_ros.planners.follow import PlanTeacher
 from hetuav_ros.planners.spec import planner_from_spec
-from hetuav_ros.policy.improve import planner_teacher
+from hetuav_ros.training.improve import planner_teacher
 
 
 class Fixed(OfflinePlanner):

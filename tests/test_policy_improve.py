@@ -11,7 +11,7 @@ from hetuav_ros.core.generator import generate_scenario
 from hetuav_ros.core.observation import ObservationBuilder
 from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.planners import get_planner, run_episode
-from hetuav_ros.policy.improve import (RolloutTeacher, greedy_finish, greedy_step, rollout_teacher,
+from hetuav_ros.training.improve import (RolloutTeacher, greedy_finish, greedy_step, rollout_teacher,
                                        rollout_episode)
 from hetuav_ros.policy.numpy_policy import load_policy
 

@@ -52,7 +52,7 @@ def test_parity_random_sizes(kw):
 def test_inference_imports_no_torch_and_no_scipy():
     """A UAV process loading the policy and deciding never imports torch, nor scipy (0.19 s
     of imports per process, which a 50-UAV swarm paid on 2 cores before discovery)."""
-    code = ("import sys; import hetuav_ros.policy.numpy_policy, hetuav_ros.policy.rollout, hetuav_ros.planners.policy; "
+    code = ("import sys; import hetuav_ros.policy.numpy_policy, hetuav_ros.training.rollout, hetuav_ros.planners.policy; "
             "from hetuav_ros.planners import get_planner, run_episode; "
             "from hetuav_ros.core.generator import generate_scenario; "
             "run_episode(generate_scenario('S1', 0), get_planner('policy'), seed=0); "

@@ -11,10 +11,10 @@ torch = pytest.importorskip("torch")
 torch.set_num_threads(1)  # small tensors: extra threads only contend (2 shared cores)
 
 from hetuav_ros.core.errors import InputError  # noqa: E402
-from hetuav_ros.policy import ppo  # noqa: E402
+from hetuav_ros.training import ppo  # noqa: E402
 from hetuav_ros.policy.checkpoint import load_checkpoint  # noqa: E402
 from hetuav_ros.policy.network import ActorCritic, model_weights  # noqa: E402
-from hetuav_ros.policy.rollout import Decision, Episode, RolloutWorker  # noqa: E402
+from hetuav_ros.training.rollout import Decision, Episode, RolloutWorker  # noqa: E402
 
 SMALL = ["--d-model", "32", "--n-heads", "4", "--ff-hidden", "48"]
 
@@ -120,7 +120,7 @@ def test_dagger_executes_the_policy_and_records_the_teacher(monkeypatch):
     """--bc-beta 0: every executed action is the policy's own (the episodes are exactly the
     policy's greedy run), and every recorded action is the teacher's label at that state."""
     from hetuav_ros.planners.simple import GreedyPlanner
-    from hetuav_ros.policy import rollout
+    from hetuav_ros.training import rollout
 
     labels: list[int] = []
 

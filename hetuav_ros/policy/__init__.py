@@ -1,5 +1,6 @@
-"""The learned policy (paper section 4): network, torch-free inference, policy files, PPO.
+"""The learned policy (paper section 4): network, torch-free inference, policy files.
 
-Importing this package imports no torch: ``network`` and ``ppo`` do; ``features``,
-``spec``, ``checkpoint``, ``numpy_policy`` and ``rollout`` do not. See docs/POLICY.md.
+Importing this package imports no torch: ``network`` does; ``features``, ``spec``,
+``checkpoint`` and ``numpy_policy`` do not. Training (PPO, rollouts, teachers, the env) is
+``hetuav_ros.training``. See docs/POLICY.md.
 """

@@ -1,6 +1,6 @@
 """Rollout collection for PPO (torch-free: worker processes never import torch).
 
-A ``RolloutWorker`` runs ``envs`` episodes of the PettingZoo env (``core/env.py``) in
+A ``RolloutWorker`` runs ``envs`` episodes of the PettingZoo env (``training/env.py``) in
 lockstep and batches the forward pass over the UAVs deciding in them (one row each) on
 the numpy twin of the network. Each episode picks a scenario from the mix and a
 training seed below ``TRAINING_SEED_LIMIT`` (never a test-set seed).
@@ -33,14 +33,14 @@ from typing import Any
 
 import numpy as np
 
-from ..core.env import HetuavEnv
 from ..core.config import SimConfig
 from ..core.generator import generate_scenario
 from ..core.testsets import TRAINING_SEED_LIMIT
-from .features import Frame, collate
+from ..policy.features import Frame, collate
+from ..policy.numpy_policy import NumpyPolicy
+from ..policy.spec import ModelConfig
+from .env import HetuavEnv
 from .improve import planner_teacher, rollout_teacher
-from .numpy_policy import NumpyPolicy
-from .spec import ModelConfig
 
 
 @dataclass

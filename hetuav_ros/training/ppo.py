@@ -60,12 +60,12 @@ from torch import nn
 from ..core.errors import InputError
 from ..core.generator import SCENARIOS
 from ..core.testsets import TRAINING_SEED_LIMIT
-from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from .features import widen_input_weights
+from ..policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from ..policy.features import widen_input_weights
+from ..policy.network import ActorCritic, model_weights
+from ..policy.spec import ModelConfig
 from .improve import check_teacher
-from .network import ActorCritic, model_weights
 from .rollout import Episode, RolloutWorker, worker_main
-from .spec import ModelConfig
 
 
 def _f(default, help: str, **kw):
@@ -123,7 +123,7 @@ class TrainConfig:
                                    "online planner (greedy, policy:...), an offline planner's plan followed under "
                                    "the online rules (online:ga:n_gen=10; online:cache=DIR:ga:n_gen=10 keeps its "
                                    "plans in DIR), or rollout:k=K,min_prob=P,boost=B: the current policy improved "
-                                   "by playing out its top-k actions greedily (policy.improve)")
+                                   "by playing out its top-k actions greedily (training.improve)")
     bc_beta: float = _f(1.0, "imitation rounds: probability that a decision executes the teacher's action; "
                              "otherwise the policy's own sampled action is executed and the teacher's is still "
                              "the label (DAgger); 1 = plain behaviour cloning")
@@ -443,7 +443,7 @@ def load_optimizer_state(model: ActorCritic, optimizer: torch.optim.Adam, state:
 def save_run(run: Path, model, optimizer, cfg: TrainConfig, progress: dict[str, Any]) -> None:
     """``checkpoint.npz`` (resumable: + Adam state) and ``policy.npz`` (weights only)."""
     w = model_weights(model)
-    info = {"trained_with": "hetuav_ros.policy.ppo", "torch": torch.__version__}
+    info = {"trained_with": "hetuav_ros.training.ppo", "torch": torch.__version__}
     save_checkpoint(run / "checkpoint.npz", Checkpoint(model.cfg, w, cfg.to_dict(), progress,
                                                        optimizer_state(model, optimizer), info))
     save_checkpoint(run / "policy.npz", Checkpoint(model.cfg, w, cfg.to_dict(), progress, None, info))
@@ -651,7 +651,7 @@ def train(cfg: TrainConfig) -> Path:
             best = score
             save_checkpoint(run / "best.npz", Checkpoint(model.cfg, model_weights(model), cfg.to_dict(),
                                                          {**progress_state(update), "best_score": score}, None,
-                                                         {"trained_with": "hetuav_ros.policy.ppo",
+                                                         {"trained_with": "hetuav_ros.training.ppo",
                                                           "selected_by": "validation_score"}))
 
     try:

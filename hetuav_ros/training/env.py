@@ -4,7 +4,7 @@ Environment card
 ================
 
 ==================  =====================================================================
-Import              ``from hetuav_ros.core.env import HetuavEnv``
+Import              ``from hetuav_ros.training.env import HetuavEnv``
 Id                  ``hetuav_v0``
 API                 PettingZoo AEC (agents act one at a time, when the simulator says)
 Agents              ``uav_0`` .. ``uav_{n-1}`` (n of the instance), all of them for the
@@ -97,13 +97,13 @@ import gymnasium
 import numpy as np
 from pettingzoo import AECEnv
 
-from .config import Perturbation, SimConfig
-from .errors import InputError
-from .model import Instance
-from .observation import ObservationBuilder, feature_spec
-from .schedule import Schedule
-from .simulator import Simulator
-from .view import DONE
+from ..core.config import Perturbation, SimConfig
+from ..core.errors import InputError
+from ..core.model import Instance
+from ..core.observation import ObservationBuilder, feature_spec
+from ..core.schedule import Schedule
+from ..core.simulator import Simulator
+from ..core.view import DONE
 
 ENV_ID = "hetuav_v0"
 

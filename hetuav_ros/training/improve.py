@@ -41,8 +41,8 @@ from ..core.observation import ObservationBuilder
 from ..core.simulator import Simulator
 from ..planners.base import OnlinePlanner
 from ..planners.spec import FIELD, PlannerSpec, format_spec, parse_spec, planner_from_spec
-from .features import collate
-from .numpy_policy import NumpyPolicy
+from ..policy.features import collate
+from ..policy.numpy_policy import NumpyPolicy
 
 TEACHER_NAME = "rollout"
 
