@@ -26,6 +26,7 @@ from typing import Any, Sequence
 from . import __version__
 from .core.atomic import file_mode
 from .core.errors import HetuavError, InputError, printable
+from .options import add_perturbation_args, missing_dependency, perturbation_from_args
 
 PROG = "hetuav"
 
@@ -137,39 +138,13 @@ examples:
   hetuav simulate inst.json --no-cct       # the "w/o CCT" ablation"""
 
 
-def add_perturbation_args(p: argparse.ArgumentParser) -> None:
-    """The perturbation options of paper section 5.5 (``hetuav simulate``, ``hetuav bench``,
-    ``scripts/launch_swarm.py``); ``perturbation_from_args`` reads them back."""
-    p.add_argument("--failure-prob", type=float, default=0.0, metavar="P",
-                   help="each UAV fails with this probability, in [0, 1] (default 0)")
-    p.add_argument("--param-variation", type=float, default=0.0, metavar="V",
-                   help="speeds and durations vary in [1-V, 1+V] x nominal, V in [0, 1] (default 0)")
-    p.add_argument("--dynamic-rate", type=float, default=0.0, metavar="R",
-                   help="share of tasks that appear during the episode, in [0, 1] (default 0)")
-
-
-def perturbation_from_args(args: argparse.Namespace):
-    """The ``Perturbation`` of ``add_perturbation_args``'s options; its errors are reported
-    against the option names (``InputError`` with field ``--failure-prob`` etc.)."""
-    from .core.config import Perturbation
-
-    values = {"failure_prob": args.failure_prob, "param_variation": args.param_variation,
-              "dynamic_rate": args.dynamic_rate}
-    try:
-        return Perturbation(**values)
-    except InputError as e:
-        option = "--" + e.field.rsplit(".", 1)[-1].replace("_", "-")
-        raise InputError(option, e.value, e.reason) from None
-
-
 def _planner(spec: str):
     from .planners import planner_from_spec
 
     try:
         return planner_from_spec(spec)
     except ImportError as e:  # a planner whose optional dependency (torch, ortools...) is missing
-        raise InputError("--planner", spec, f"needs {e.name or e}, which is not installed "
-                         "(see requirements/ and scripts/setup_env.sh)") from None
+        raise missing_dependency("--planner", spec, e) from None
 
 
 def _instance_from_args(args: argparse.Namespace):

@@ -39,8 +39,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hetuav_ros.cli import (add_perturbation_args, format_number, perturbation_from_args, print_metrics,  # noqa: E402
-                            print_table)
+from hetuav_ros.cli import format_number, print_metrics, print_table  # noqa: E402
+from hetuav_ros.options import add_perturbation_args, perturbation_from_args  # noqa: E402
 from hetuav_ros.core.errors import HetuavError, InputError  # noqa: E402
 
 PROG = "launch_swarm"

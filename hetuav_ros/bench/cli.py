@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..cli import add_perturbation_args, perturbation_from_args
 from ..core.errors import InputError
+from ..options import add_perturbation_args, missing_dependency, perturbation_from_args
 from ..planners.spec import WRAPPERS, format_spec, parse_spec, planner_from_spec
 from . import report
 from .results import compute_gaps, read_results, row_key, write_results
@@ -225,8 +225,7 @@ def _build(spec: str):
     try:
         return planner_from_spec(spec)
     except ImportError as e:
-        raise _error("--planners", spec, f"needs {e.name or e}, which is not installed "
-                     "(see requirements/ and scripts/setup_env.sh)") from None
+        raise missing_dependency("--planners", spec, e, BenchInputError) from None
     except InputError as e:
         if spec != parse_spec(spec).name:
             raise  # a bad option (its key is the field) or wrapper: as it is
