@@ -45,7 +45,7 @@ setup(
             "uav_node = hetuav_ros.ros.uav_node:main",
             "world_sim = hetuav_ros.ros.world_sim:main",
             "zenoh_node = hetuav_ros.ros.zenoh_nodes:main",
-            "hetuav_bridge = hetuav_ros.transport.bridge:main",
+            "hetuav_bridge = hetuav_ros.ros.bridge_node:main",
         ],
     },
 )

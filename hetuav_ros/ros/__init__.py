@@ -5,6 +5,7 @@ messages (``hetuav_ros.core.messages``) over a transport (``hetuav_ros.transport
 - ``roles``: a UAV process and the world process, given their parameters and a transport;
 - ``uav_node``, ``world_sim``: the ROS 2 nodes (console scripts ``uav_node``, ``world_sim``);
 - ``zenoh_nodes``: the same roles over Zenoh, and a Zenoh router (no rclpy);
+- ``bridge_node``: the ROS 2 <-> Zenoh relay as a process (console script ``hetuav_bridge``);
 - ``in_process``: a whole mission in one process (tests);
 - ``launch``: starting, watching and cleaning up the node processes (``scripts/launch_swarm.py``).
 

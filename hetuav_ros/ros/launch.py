@@ -19,7 +19,7 @@ transports:
   elsewhere (by hand, on other hosts);
 - ``mixed``: the world and the UAVs not in ``ros2_uavs`` on Zenoh, the UAVs in
   ``ros2_uavs`` (default: the even ids) on ROS 2, and one bridge process
-  (``transport.bridge``) that relays the shared topics and liveliness between the two.
+  (``ros/bridge_node.py``) that relays the shared topics and liveliness between the two.
 
 ``place`` (optional) says where each process runs (a command prefix such as ``ip netns
 exec NS``, and its own Zenoh endpoints): the multi-host test puts the processes in network
@@ -333,7 +333,7 @@ class Swarm:
         if self.transport == "mixed":
             names = ["world"] + [f"uav_{u}" for u in range(self.n)]  # the agents' liveliness names
             ros2_names = [f"uav_{u}" for u in sorted(self.ros2_uavs)]
-            args = ["hetuav_ros.transport.bridge", "-p", f"names:={','.join(names)}",
+            args = ["hetuav_ros.ros.bridge_node", "-p", f"names:={','.join(names)}",
                     "-p", f"ros2_names:={','.join(ros2_names)}", *self.zenoh_params(BRIDGE)]
             self.helpers[BRIDGE] = self._spawn(BRIDGE, args)
 

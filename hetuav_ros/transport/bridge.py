@@ -18,17 +18,17 @@ A killed agent is noticed by the far side after the near side's detection (DDS l
 Zenoh: tens of ms) plus one relay. The bridge decides nothing and reads no message: a
 malformed one is relayed like any other, and the receivers refuse it as they would.
 
-    python -m hetuav_ros.transport.bridge -p names:=world,uav_0,uav_1 -p ros2_names:=uav_0 \\
+    python -m hetuav_ros.ros.bridge_node -p names:=world,uav_0,uav_1 -p ros2_names:=uav_0 \\
         -p zenoh_connect:=tcp/127.0.0.1:7447
 
-(``scripts/launch_swarm.py --transport mixed`` starts it.) ROS 2 side: the loopback DDS
+runs it as a process (``ros/bridge_node.py``; ``scripts/launch_swarm.py --transport mixed``
+starts it). ROS 2 side: the loopback DDS
 profile and ``ROS_DOMAIN_ID`` of ``dds.py``; Zenoh side: ``zenoh_config``.
 """
 
 from __future__ import annotations
 
 import logging
-import sys
 from collections import OrderedDict
 from typing import Any
 
@@ -127,66 +127,3 @@ class Bridge:
             except Exception:  # the node is already gone
                 pass
         self._proxies.clear()
-
-
-BRIDGE_PARAMETERS = {"names": "", "ros2_names": "", "log_level": "info"}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m hetuav_ros.transport.bridge -p names:=... -p ros2_names:=... -p zenoh_connect:=...``."""
-    import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from ..core.errors import HetuavError
-    from ..ros.common import setup_logging
-    from ..ros.zenoh_nodes import ZENOH_PARAMETERS, open_zenoh_transport, parse_node_args
-    from . import ros2
-
-    argv = sys.argv[1:] if argv is None else argv
-    try:
-        p = parse_node_args(argv, {**BRIDGE_PARAMETERS, **ZENOH_PARAMETERS})
-        names = [x for x in p["names"].split(",") if x]
-        ros2_names = [x for x in p["ros2_names"].split(",") if x]
-        if not names:
-            raise HetuavError("parameter names is required (e.g. -p names:=world,uav_0,uav_1)")
-        setup_logging("bridge", p["log_level"])
-    except HetuavError as e:
-        sys.stderr.write(f"bridge: error: {e}\n")
-        return 2
-    context = ros2.init(args=[])
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # after rclpy's handlers: SIGTERM = Ctrl-C
-    node = executor = ros = zen = bridge = None
-    try:
-        executor = ros2.new_executor(context=context)
-        node = ros2.make_node("hetuav_bridge", context=context, use_sim_time=True)
-        executor.add_node(node)
-        ros = ros2.RosTransport(node, executor)
-        zen = open_zenoh_transport(p, "bridge", local_echo=False)  # it must not hear (and relay) itself
-        bridge = Bridge(ros, zen, names, ros2_names)
-        log.info("bridging %s; on ROS 2: %s", ", ".join(names), ", ".join(ros2_names) or "-")
-        while True:
-            bridge.spin_once()
-    except HetuavError as e:
-        sys.stderr.write(f"bridge: error: {e}\n")
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        if bridge is not None:
-            log.info("stopped: %s", bridge.relayed)
-        return 0
-    finally:
-        if bridge is not None:
-            bridge.close()
-        for t in (zen, ros):
-            if t is not None:
-                t.close()
-        if node is not None:
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=context)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
