@@ -1,4 +1,4 @@
-"""The message codec (hetuav_ros/core/messages.py) and its JSON Schemas (msg_schemas/)."""
+"""The message codec (hetuav_ros/ros/messages.py) and its JSON Schemas (msg_schemas/)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import jsonschema
 import msgspec
 import pytest
 
-from hetuav_ros.core.messages import (BROADCAST_SCHEMA, REJECT_REASONS, WORLD_SCHEMA, Codec, Decider, MessageRejected,
+from hetuav_ros.ros.messages import (BROADCAST_SCHEMA, REJECT_REASONS, WORLD_SCHEMA, Codec, Decider, MessageRejected,
                                       MessageStats, Rejection, UavBroadcast, WorldState)
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "msg_schemas"
@@ -108,7 +108,7 @@ def test_each_refusal_names_its_reason():
 def test_world_states_are_addressed_and_the_filter_reads_the_address():
     import re
 
-    from hetuav_ros.core.messages import ADDRESS_ALL, address, addressees
+    from hetuav_ros.ros.messages import ADDRESS_ALL, address, addressees
 
     enc, w = codec.encode, codec.decode_world
     assert address(None) == ADDRESS_ALL and address([3, 1, 3]) == "|1|3|" and address([]) == "|"

@@ -18,7 +18,7 @@ import pytest
 
 from hetuav_ros.core.config import Perturbation, SimConfig
 from hetuav_ros.core.generator import generate_scenario
-from hetuav_ros.core.messages import Codec, UavBroadcast
+from hetuav_ros.ros.messages import Codec, UavBroadcast
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.core.view import UAV_STATE_NAMES
 from hetuav_ros.planners import get_planner, run_episode
@@ -294,7 +294,7 @@ def test_a_world_state_addressed_past_ints_conversion_limit_is_refused_and_the_m
 
 def test_world_state_names_no_intentions():
     """The world publishes what sensors see; pre-locks and targets come only from UAVs."""
-    from hetuav_ros.core.messages import WorldState
+    from hetuav_ros.ros.messages import WorldState
     assert not {"uav_target", "task_remaining", "prelock", "supply"} & set(WorldState.__struct_fields__)
     assert "remaining" in UavBroadcast.__struct_fields__ and "target" in UavBroadcast.__struct_fields__
     assert len(UAV_STATE_NAMES) == 5
@@ -386,7 +386,7 @@ def test_a_sync_decider_ignores_a_peers_answer_the_world_has_not_applied():
     first, has not applied it (applied = [0, 0]). To the simulator the task still needs
     UAV 0, so base is illegal for it; a view built on everything heard says the task is
     covered and base legal. A decider with sync must see the simulator's view."""
-    from hetuav_ros.core.messages import WorldState
+    from hetuav_ros.ros.messages import WorldState
     from hetuav_ros.core.model import Instance, Task, UavType
     from hetuav_ros.core.view import AT_BASE, OPEN
     from hetuav_ros.ros.belief import Belief

@@ -1,4 +1,4 @@
-"""Property-based fuzz of the message codec (``hetuav_ros.core.messages``) with hypothesis.
+"""Property-based fuzz of the message codec (``hetuav_ros.ros.messages``) with hypothesis.
 
 Each case is one payload, built from a valid ``UavBroadcast`` or ``WorldState`` by a few
 mutations (a field set to a hostile value, removed, added; the ``to`` addressing field set
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ..core.messages import (MAX_MESSAGE_BYTES, REJECT_REASONS, Codec, Decider, MessageRejected, Rejection,
+from ..ros.messages import (MAX_MESSAGE_BYTES, REJECT_REASONS, Codec, Decider, MessageRejected, Rejection,
                              UavBroadcast, WorldState)
 
 N, P, D, DIM = 4, 5, 3, 2

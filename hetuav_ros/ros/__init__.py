@@ -1,5 +1,5 @@
 """The decentralised deployment: one UAV agent per UAV and a world simulator, exchanging
-messages (``hetuav_ros.core.messages``) over a transport (``hetuav_ros.transport``).
+messages (``hetuav_ros.ros.messages``) over a transport (``hetuav_ros.transport``).
 
 - ``belief``, ``uav_agent``, ``world_agent``: the logic, free of any middleware (no ROS import);
 - ``roles``: a UAV process and the world process, given their parameters and a transport;

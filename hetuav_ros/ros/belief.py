@@ -1,6 +1,6 @@
 """What one UAV knows, built from the messages it received and nothing else.
 
-Two sources (see ``hetuav_ros.core.messages``):
+Two sources (see ``hetuav_ros.ros.messages``):
 
 - the world simulator's ``WorldState``: what sensors see (positions, physical states,
   flight and execution progress, task states and start counts, the mean gathering time);
@@ -34,10 +34,10 @@ from collections import deque
 import numpy as np
 
 from ..core.config import SimConfig
-from ..core.messages import MessageRejected, UavBroadcast, WorldState
 from ..core.model import Instance
 from ..core.rules import legal_actions, prelock_live, prelock_supply, remaining_requirement, target
 from ..core.view import FAILED, NO_TARGET, UavView
+from .messages import MessageRejected, UavBroadcast, WorldState
 
 _INTENT_KINDS = ("prelock", "base", "commit", "rollback")
 HISTORY = 32

@@ -30,13 +30,13 @@ import numpy as np
 
 from ..core.config import SimConfig
 from ..core.instance_io import instance_digest
-from ..core.messages import Codec, Decider, MessageRejected, MessageStats, UavBroadcast, WorldState, mission_digest
 from ..core.model import Instance
 from ..core.rules import COMMITTED, EXPIRED, VOID, after_prelock, cct_countdown, countdown_status
 from ..core.view import FAILED
 from ..planners.base import OnlinePlanner
 from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
 from .belief import Belief
+from .messages import Codec, Decider, MessageRejected, MessageStats, UavBroadcast, WorldState, mission_digest
 
 
 @dataclass

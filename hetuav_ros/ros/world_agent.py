@@ -54,8 +54,6 @@ import numpy as np
 
 from ..core.config import Perturbation, SimConfig
 from ..core.instance_io import instance_digest
-from ..core.messages import (Codec, Decider, MessageRejected, MessageStats, Rejection, UavBroadcast, WorldState,
-                             address, mission_digest)
 from ..core.model import Instance
 from ..core.schedule import Schedule
 from ..core.rules import cct_countdown
@@ -63,6 +61,8 @@ from ..core.simulator import Simulator
 from ..core.view import FAILED
 from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
 from ..transport.dds import DEATH_GRACE_S
+from .messages import (Codec, Decider, MessageRejected, MessageStats, Rejection, UavBroadcast, WorldState,
+                       address, mission_digest)
 
 LOCKSTEP, FREE = "lockstep", "free"
 HELLO_FRESH_S = 2.5

@@ -12,7 +12,7 @@ An agent (a UAV, the world simulator) needs exactly four things from a middlewar
 
 Topic names are logical (``TOPIC_BROADCAST``, ``TOPIC_WORLD``); each transport maps them
 to its own names (ROS 2: ``/hetuav/broadcast``; Zenoh key expressions ``hetuav/broadcast``).
-Payloads are bytes from ``hetuav_ros.core.messages.Codec``; transports never interpret them.
+Payloads are bytes from ``hetuav_ros.ros.messages.Codec``; transports never interpret them.
 A subscriber may pass ``match``, a regular expression the codec made (``Codec.world_filter``),
 and a transport then need not deliver payloads whose whole text does not match it: ROS 2
 filters in DDS (a content-filtered topic, so the process is not even woken), the others
