@@ -1,7 +1,8 @@
 """The decentralised deployment: one UAV agent per UAV and a world simulator, exchanging
 messages (``hetuav_ros.ros.messages``) over a transport (``hetuav_ros.transport``).
 
-- ``belief``, ``uav_agent``, ``world_agent``: the logic, free of any middleware (no ROS import);
+- ``messages``, ``belief``, ``uav_agent``, ``world_agent``: the swarm: the wire protocol and the
+  logic, free of any middleware (no ROS import), below the node modules (tests/test_layers.py);
 - ``roles``: a UAV process and the world process, given their parameters and a transport;
 - ``uav_node``, ``world_sim``: the ROS 2 nodes (console scripts ``uav_node``, ``world_sim``);
 - ``zenoh_nodes``: the same roles over Zenoh, and a Zenoh router (no rclpy);
