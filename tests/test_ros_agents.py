@@ -315,18 +315,17 @@ def test_a_uav_that_never_comes_up_is_failed_at_start_after_the_discovery_timeou
 @pytest.mark.parametrize("comes_back", [True, False])
 def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back, monkeypatch):
     """uav_2's liveliness lapses in discovery and it keeps saying hello: the mission starts
-    (it is up by its hellos). The world then stalls 0.3 s (longer than the 0.1 s grace given here,
-    within what the hellos vouch for). If the liveliness comes back after that the UAV is not
-    failed and the mission is run_episode's; if it never comes back, the UAV is failed once
-    its last hello is HELLO_FRESH_S old (shortened here to 0.2 s, inside the stall)."""
+    (it is up by its hellos). The world then stalls 0.3 s, longer than the 0.1 s grace given
+    here and than what the hellos vouch for (HELLO_FRESH_S, shortened here to 0.2 s). A loss
+    that began before the mission is not a death: whether the liveliness comes back after
+    that or never, the UAV answers, is not failed, and the mission is run_episode's."""
     from hetuav_ros.ros import world_agent
 
     inst = generate_scenario("S1", 0)
     ref = run_episode(inst, get_planner("greedy"), seed=0)
     seen = {"lapsed": False, "stalled": False, "restored": False}
     holder = {}
-    if not comes_back:
-        monkeypatch.setattr(world_agent, "HELLO_FRESH_S", 0.2)
+    monkeypatch.setattr(world_agent, "HELLO_FRESH_S", 0.2)
 
     def on_round():
         w = holder["world"]
@@ -341,16 +340,40 @@ def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back,
             seen["restored"] = True
 
     res = run_mission_hooked(inst, lambda w, u, b: holder.update(world=w), planner="greedy", seed=0,
-                             on_round=on_round, discovery_timeout=30.0, death_grace=0.1 if comes_back else 0.0)
+                             on_round=on_round, discovery_timeout=30.0, death_grace=0.1)
+    st = res.world.stats
     assert seen["lapsed"] and res.outcome == "success"
-    assert res.world.stats.not_discovered == [] and res.world.stats.discovery_s < 5.0
+    assert st.not_discovered == [] and st.discovery_s < 5.0
+    assert not st.failures_noticed, st.failures_noticed
+    assert without_planner(res.schedule) == without_planner(ref)
+    assert st.liveliness_lapsed == [2] and (2 in res.world.awaited) is not comes_back
+
+
+def test_a_uav_dead_before_the_start_with_fresh_hellos_is_failed_at_t0_by_its_silence():
+    """uav_2 dies in discovery just after a hello: the mission starts by its fresh hellos, its
+    liveliness (lost before the start) does not fail it, its silence does: its t = 0 ticket
+    times out and it is failed at t = 0 as unresponsive; the mission completes."""
+    inst = generate_scenario("S1", 0)
+    seen = {"killed": False}
+
+    def kill_at_start(world, uavs, bus):
+        start = world._start
+
+        def killed_first(now, missing=()):  # the mesh is complete: uav_2 dies just before the start
+            bus.kill("uav_2")
+            world.on_alive("uav_2", False)  # what the bus tells the world next: lost before the start
+            seen["killed"] = True
+            start(now, missing)
+
+        world._start = killed_first
+
+    res = run_mission_hooked(inst, kill_at_start, planner="greedy", seed=0, discovery_timeout=30.0,
+                             decision_timeout=0.5)
+    st = res.world.stats
+    assert seen["killed"] and res.outcome == "success" and st.not_discovered == []
+    assert st.liveliness_lapsed == [2] and st.unresponsive == [2] and st.failures_noticed[2]["t"] == 0.0
     assert validate_schedule(inst, res.schedule) == []
-    if comes_back:
-        assert without_planner(res.schedule) == without_planner(ref)
-        assert res.world.stats.liveliness_flaps and not res.world.stats.failures_noticed
-    else:
-        assert list(res.world.stats.failures_noticed) == [2]
-        assert res.schedule.uavs[2].segments[-1].kind == "failed"
+    assert res.schedule.uavs[2].segments[-1].kind == "failed"
 
 
 def test_a_uav_whose_liveliness_is_never_seen_is_started_by_its_hellos():

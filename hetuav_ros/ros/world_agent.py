@@ -13,11 +13,12 @@ Protocol (docs/ROS.md has the diagrams):
   liveliness, or said hello within ``HELLO_FRESH_S``: fifty processes starting on two cores
   miss their liveliness leases again and again, and waiting until all fifty leases
   hold at one instant cost most of the discovery time; and Fast DDS now and then never
-  reports one UAV's liveliness at all), hears every other UAV and has the same digest. A
-  UAV up only by its hellos when the mission starts gets the ``death_grace`` of a
-  liveliness loss from that instant, and at least until its last hello is ``HELLO_FRESH_S``
-  old, if its liveliness was ever seen; if never, its death
-  shows as silence (``decision_timeout``), and it is listed in ``liveliness_unseen``. If that has not happened
+  reports one UAV's liveliness at all), hears every other UAV and has the same digest.
+  Liveliness fails a UAV only for a loss that begins in the mission: a UAV up only by its
+  hellos when the mission starts (its liveliness lapsed in discovery: a process starved or
+  stopped; or never seen) is judged by silence (``decision_timeout`` on its tickets) until
+  its liveliness comes back, and from then on by lease + ``death_grace`` like every UAV; it
+  is listed in ``liveliness_lapsed_at_start`` or ``liveliness_unseen``. If that has not happened
   after ``discovery_timeout``, it starts with the largest group found that hears itself
   completely, and the others are failed at t = 0 (reported as ``not_discovered``).
 - Whenever the simulator has UAVs that must decide (``pending``, in its seeded order), the
@@ -101,6 +102,9 @@ class DeploymentStats:
     liveliness_unseen: list[int] = field(default_factory=list)
     """UAVs up by their hellos whose liveliness the world had never seen when the mission
     started (Fast DDS sometimes never reports one); their death shows as silence instead."""
+    liveliness_lapsed: list[int] = field(default_factory=list)
+    """UAVs up by their hellos whose liveliness had lapsed when the mission started (starved
+    or stopped in discovery); judged by silence until their liveliness is up again."""
 
     def to_dict(self) -> dict[str, Any]:
         def pct(xs: list[float], q: float) -> float | None:
@@ -125,6 +129,7 @@ class DeploymentStats:
             "liveliness_flaps": {"n": len(self.liveliness_flaps),
                                  "max_s": max(self.liveliness_flaps) if self.liveliness_flaps else None},
             "liveliness_unseen_at_start": [f"uav_{u}" for u in self.liveliness_unseen],
+            "liveliness_lapsed_at_start": [f"uav_{u}" for u in self.liveliness_lapsed],
         }
 
 
@@ -160,6 +165,7 @@ class WorldAgent:
         self.on_instant = on_instant
         self.death_grace = death_grace
         self.lost_since: dict[int, float] = {}  # liveliness lost, not yet taken as dead (grace)
+        self.awaited: dict[int, float] = {}  # not alive at the start: judged by silence until back (since)
         n = instance.n
         self.sim = Simulator(instance, self.cfg, self.pert, seed=self.seed)
         self.digest = mission_digest(instance_digest(instance), self.cfg.to_dict())
@@ -213,6 +219,10 @@ class WorldAgent:
             return
         if alive:
             self.alive[u] = self.ever_alive[u] = True
+            since = self.awaited.pop(u, None)
+            if since is not None:
+                self.log.info("uav_%d's liveliness is up %.3f s into the mission: from now on judged by it", u,
+                              self.tr.wall_time() - since)
             since = self.lost_since.pop(u, None)
             if since is not None:
                 gap = self.tr.wall_time() - since
@@ -221,7 +231,7 @@ class WorldAgent:
                                  self.death_grace)
             return
         self.alive[u] = False
-        if self.phase == "running" and u not in self.dead:
+        if self.phase == "running" and u not in self.dead and u not in self.awaited:
             # Dead once the loss lasts death_grace: a process starved of CPU for a moment
             # misses its lease but recovers; a killed one never does (tick() decides).
             self.lost_since.setdefault(u, self.tr.wall_time())
@@ -368,16 +378,16 @@ class WorldAgent:
         for u in (int(u) for u in np.flatnonzero(~self.alive)):
             if u in self.dead:
                 continue
-            if self.ever_alive[u]:
-                # Up by its hellos, liveliness lapsed (a process starved while fifty start):
-                # the grace from now, and no less than its hellos vouch for (HELLO_FRESH_S
-                # after the last), as in discovery. With a grace of a few tens of ms a
-                # lapse that began in discovery failed healthy UAVs at t = 0 (session 6).
-                self.lost_since.setdefault(u, max(now, self.last_hello_wall[u] + HELLO_FRESH_S - self.death_grace))
-            else:
-                self.stats.liveliness_unseen.append(u)
-                self.log.warning("uav_%d's liveliness was never seen (its hellos were): a death of it will show "
-                                 "only as silence (%.0f s decision timeout)", u, self.decision_timeout)
+            # Up by its hellos only: its liveliness lapsed in discovery (a process starved
+            # while fifty start, or stopped) or was never seen. Not failed for a loss that
+            # began before the mission (a grace from the start failed healthy UAVs at t = 0
+            # on a loaded machine, issue 15): judged by silence until its liveliness is up.
+            self.awaited[u] = now
+            lapsed = bool(self.ever_alive[u])
+            (self.stats.liveliness_lapsed if lapsed else self.stats.liveliness_unseen).append(u)
+            self.log.warning("uav_%d's liveliness %s (its hellos are fresh): until it is up, a death of it will "
+                             "show only as silence (%.0f s decision timeout)", u,
+                             "lapsed in discovery" if lapsed else "was never seen", self.decision_timeout)
         self._progress()
 
     def _pace(self, now: float) -> None:
