@@ -7,6 +7,7 @@ that no process and no new Fast DDS shared-memory file is left behind.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -193,3 +194,143 @@ def test_uavs_leave_by_themselves_when_the_world_is_killed(clean_machine):
         text = (out / "logs" / f"uav_{u}.log").read_text()
         assert "the world simulator is gone" in text and "done (world lost)" in text, (u, text[-1500:])
     assert not processes_mentioning(str(out))
+
+
+# ---------------------------------------------------------------- SIGSTOP fault injection
+FAULT_INJECTION = ROOT / "tests" / "fault_injection"  # its sitecustomize holds the world's start on request
+
+
+def _world_status(out: Path) -> dict:
+    """The world's latest ``HETUAV_STATUS`` line ({} before the first)."""
+    from hetuav_ros.ros.common import STATUS_PREFIX
+
+    path = out / "logs" / "world_sim.stdout"
+    lines = path.read_text(errors="replace").splitlines() if path.is_file() else []
+    for line in reversed(lines):
+        if line.startswith(STATUS_PREFIX):
+            try:
+                return json.loads(line[len(STATUS_PREFIX):])
+            except json.JSONDecodeError:
+                continue  # a line being written
+    return {}
+
+
+def _wait_status(out: Path, proc, ok, timeout: float, what: str) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        st = _world_status(out)
+        if ok(st):
+            return st
+        assert proc.poll() is None, f"the launcher exited {proc.returncode} while waiting for {what}"
+        time.sleep(0.01)
+    raise AssertionError(f"not within {timeout:.0f} s: {what} (last status {_world_status(out)})")
+
+
+def _node_pid(out: Path, name: str) -> int:
+    """The PID of node ``name`` (``uav_3``) of the run in ``out``."""
+    pids = [pid for pid in processes_mentioning(str(out))
+            if f"__node:={name}\0".encode() in Path(f"/proc/{pid}/cmdline").read_bytes()]
+    assert len(pids) == 1, (name, pids)
+    return pids[0]
+
+
+@contextlib.contextmanager
+def _launched(cmd: list[str], folder: Path, env: dict | None = None):
+    """The launcher, its output in files (nobody reads pipes meanwhile); Ctrl-C'd (which
+    stops every process of the run) if still running when the block ends."""
+    with open(folder / "launcher.stdout", "w") as out, open(folder / "launcher.stderr", "w") as err:
+        p = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env)
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+            p.wait(timeout=60)
+
+
+@contextlib.contextmanager
+def _sigstopped(pid: int):
+    """Process ``pid`` stopped (SIGSTOP) for the block, continued (SIGCONT) after it, always."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield time.monotonic()
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+def _mission_over(p, folder: Path, out: Path, timeout: float) -> dict:
+    """Wait for the launcher; it must exit 0; metrics.json."""
+    p.wait(timeout=timeout)
+    assert p.returncode == 0, ((folder / "launcher.stdout").read_text()[-2000:]
+                               + (folder / "launcher.stderr").read_text()[-3000:])
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_a_uav_stopped_in_discovery_is_admitted_and_lockstep_stays_exact(clean_machine):
+    """A healthy UAV starved in discovery (here: SIGSTOPped for 3 s, its liveliness lapsed, its
+    hellos still fresh when the mission starts) is not failed: a liveliness loss that began
+    before the mission is judged by silence, the mission waits for its answer, and the
+    lockstep schedule is exactly ``run_episode``'s. (The old rule gave such a UAV the grace
+    from the start and failed it at t = 0: issue 15, S4 over ROS 2 on a loaded machine.)"""
+    from hetuav_ros.core.instance_io import load_instance
+    from hetuav_ros.core.schedule import load_schedule
+    from hetuav_ros.planners import get_planner, run_episode
+
+    out, go, victim, n = clean_machine / "run", clean_machine / "go", "uav_3", 9
+    env = {**os.environ, "HETUAV_HOLD_START": str(go),
+           "PYTHONPATH": os.pathsep.join([str(FAULT_INJECTION), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", "greedy",
+           "--time-mode", "lockstep", "-o", str(out), "--timeout", "150"]
+    with _launched(cmd, clean_machine, env) as p:
+        _wait_status(out, p, lambda s: s.get("phase") == "discovery" and s.get("hello") == n
+                     and s.get("hears_min") == n - 1 and s.get("alive") == n, 90,
+                     "discovery complete (held), every liveliness up")
+        with _sigstopped(_node_pid(out, victim)) as stopped:
+            _wait_status(out, p, lambda s: s.get("alive", n) < n, 2.0, f"{victim}'s liveliness lapsed")
+            go.touch()  # the world may start now: it does at once, by the stopped UAV's fresh hellos
+            _wait_status(out, p, lambda s: s.get("phase") not in (None, "discovery"), 2.0, "the mission's start")
+            assert time.monotonic() - stopped < 3.0, "the mission did not start while the UAV was stopped"
+            time.sleep(max(0.0, stopped + 3.0 - time.monotonic()))
+        summary = _mission_over(p, clean_machine, out, 60)
+    dep = summary["deployment"]
+    inst, sched = load_instance(out / "instance.json"), load_schedule(out / "schedule.json")
+    ref = run_episode(inst, get_planner("greedy"), seed=0)
+    assert _without_planner(sched) == _without_planner(ref), (
+        f"makespan {sched.metrics['makespan']} vs run_episode's {ref.metrics['makespan']}; failures noticed "
+        f"{dep['failures_noticed']}, unresponsive {dep['unresponsive']}")
+    assert dep["failures_noticed"] == {} and dep["liveliness_lapsed_at_start"] == [victim]
+    assert summary["mission_complete"] and summary["processes"]["uav_exit_codes"][victim] == 0
+
+
+def test_a_uav_stopped_mid_mission_past_the_lease_is_failed_and_the_mission_completes(clean_machine):
+    """The same 3 s SIGSTOP once the mission runs (t >= 2, after the t = 0 decisions) is a
+    death by liveliness, as a SIGKILL is: the UAV is failed within lease + grace of the stop,
+    the survivors cover every task, and the continued process sees itself failed and exits 0."""
+    from hetuav_ros.core.instance_io import load_instance
+    from hetuav_ros.core.schedule import load_schedule
+    from hetuav_ros.core.validate import validate_schedule
+
+    out, victim = clean_machine / "run", 2
+    cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "2", "--planner", "greedy",
+           "--time-mode", "free", "--time-scale", "4", "-o", str(out), "--timeout", "150"]
+    with _launched(cmd, clean_machine) as p:
+        _wait_status(out, p, lambda s: s.get("phase") == "running" and s.get("t", 0) >= 2.0, 120, "t >= 2")
+        stop_wall = time.time()
+        with _sigstopped(_node_pid(out, f"uav_{victim}")):
+            time.sleep(3.0)
+        summary = _mission_over(p, clean_machine, out, 90)
+    dep = summary["deployment"]
+    assert list(dep["failures_noticed"]) == [f"uav_{victim}"], dep["failures_noticed"]
+    assert 0.4 < dep["failures_noticed"][f"uav_{victim}"]["wall"] - stop_wall < 2.0  # lease + grace: 0.95 s
+    assert dep.get("liveliness_lapsed_at_start", []) == [] and dep["unresponsive"] == []
+    inst, sched = load_instance(out / "instance.json"), load_schedule(out / "schedule.json")
+    assert summary["mission_complete"] and validate_schedule(inst, sched) == []
+    assert sched.uavs[victim].segments[-1].kind == "failed"
+    assert all(t.status == "done" for t in sched.tasks)  # the survivors covered everything
+    assert all(c == 0 for c in summary["processes"]["uav_exit_codes"].values())
+
+
+def _without_planner(s) -> dict:
+    d = s.to_dict()
+    d.pop("planner")
+    return d

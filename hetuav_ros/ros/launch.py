@@ -388,7 +388,7 @@ class Swarm:
     def _read_world(self) -> None:
         assert self.world is not None and self.world.stdout is not None
         last = None
-        with open(self.logs / "world_sim.stdout", "wb") as copy:
+        with open(self.logs / "world_sim.stdout", "wb", buffering=0) as copy:  # readers follow it live
             for raw in self.world.stdout:
                 copy.write(raw)
                 line = raw.decode("utf-8", "replace")
