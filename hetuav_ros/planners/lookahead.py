@@ -138,7 +138,7 @@ class LookaheadPlanner(OnlinePlanner):
         for i, a in enumerate(cands):
             if i and t_stop is not None and time.monotonic() > t_stop:
                 break
-            key = (*self._playout(model, u, int(a)), i)
+            key = (*self._playout(model, u, int(a), math.inf if best_key is None else best_key[0]), i)
             if best_key is None or key < best_key:
                 best, best_key = int(a), key
         return best
@@ -169,13 +169,17 @@ class LookaheadPlanner(OnlinePlanner):
         return [base_action] + [a for a in order if a != base_action]
 
     # ------------------------------------------------------------------ play-outs
-    def _playout(self, model: Simulator, u: int, action: int) -> tuple[float, float]:
-        """(cost, sum of task completion times) of ``action`` followed by the base policy."""
+    def _playout(self, model: Simulator, u: int, action: int, bound: float) -> tuple[float, float]:
+        """(cost, sum of task completion times) of ``action`` followed by the base policy;
+        (inf, inf) as soon as the play-out's clock passes ``bound``, the best cost so far: its
+        makespan is at least its clock, so it cannot win (the pruning changes no decision)."""
         self.playouts += 1
         sim = model.fork()
         sim.act(action)
         actor = self._playout_actor(u)
         while not sim.done:
+            if sim.t > bound + 1e-6:
+                return math.inf, math.inf
             sim.act(actor.decide(sim.view()))
         undone = int(np.sum((sim.task_status != DONE) & (sim.task_status != TASK_FAILED)))
         cost = float(sim.end_time) + sim.t_limit * undone
