@@ -260,3 +260,51 @@ def test_output_folders_keep_working(tmp_path, capsys):
     assert main(["gen", "--scenario", "S2", "--seed", "1", "--count", "2", "-o", str(out)]) == 0
     assert len(list(out.iterdir())) == 2
     assert main(["gen", "--scenario", "S2", "--seed", "1", "--count", "2", "-o", str(out)]) == 0
+
+
+# ---- every other reader: plan cache, learning-curve CSV, launcher, scripts -------------------
+def _teacher(cache_dir):
+    from hetuav_ros.planners.follow import PlanTeacher
+    from hetuav_ros.planners.simple import GreedyPlanner
+
+    class Fixed:  # an offline planner that counts its calls
+        kind, name, calls = "offline", "fixed", 0
+
+        def settings(self):
+            return {}
+
+        def plan(self, instance, seed):
+            from hetuav_ros.planners.base import Plan
+            Fixed.calls += 1
+            return Plan([[j for j in range(instance.p) if u == 0] for u in range(instance.n)])
+
+    return PlanTeacher(Fixed(), GreedyPlanner(), cache_dir=str(cache_dir)), Fixed
+
+
+def test_a_stale_or_corrupt_plan_cache_is_planned_again_and_a_fifo_there_does_not_hang(tmp_path, instance_file):
+    from hetuav_ros.core.instance_io import load_instance
+
+    inst = load_instance(instance_file)
+    cache = tmp_path / "plans"
+    teacher, fixed = _teacher(cache)
+    teacher.reset(inst, 0)
+    (path,) = cache.iterdir()
+    assert fixed.calls == 1
+    teacher.reset(inst, 0)
+    assert fixed.calls == 1  # reused
+    for corrupt in ("[1, 2]", "{", "\xff", json.dumps({"key": "stale", "sequences": []}), "[" * 100_000):
+        path.write_text(corrupt) if corrupt != "\xff" else path.write_bytes(b"\xff\xfe")
+        teacher.reset(inst, 0)
+        assert json.loads(path.read_text())["sequences"], corrupt  # planned again, overwritten whole
+    assert fixed.calls == 6
+    path.unlink()
+    os.mkfifo(path)
+    try:
+        with pytest.raises(InputError, match="FIFO"):  # refused at once, before planning: no hang
+            within(10, teacher.reset, inst, 0)
+        assert path.is_fifo() and fixed.calls == 6
+    finally:
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:
+            pass

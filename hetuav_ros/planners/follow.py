@@ -83,18 +83,20 @@ class PlanTeacher(OnlinePlanner):
         import json
         from pathlib import Path
 
-        from ..core.atomic import write_text_atomic
+        from ..core.atomic import check_output, write_text_atomic
+        from ..core.files import read_json
         from ..core.instance_io import instance_digest
 
         key = json.dumps([instance_digest(instance), self.planner.name, self.planner.settings(), int(seed)],
                          sort_keys=True, default=str)
         path = Path(self.cache_dir) / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
-        try:
-            stored = json.loads(path.read_text())
-            if stored.get("key") == key:
+        try:  # the bounded reader: a FIFO, a device or an oversized file is refused at once
+            stored = read_json(path, "cache")
+            if isinstance(stored, dict) and stored.get("key") == key:
                 return Plan([[int(j) for j in seq] for seq in stored["sequences"]])
         except (OSError, ValueError, KeyError, TypeError):
-            pass  # absent or unreadable: plan again (and overwrite it whole)
+            pass  # absent, unreadable, corrupt or stale: plan again (and overwrite it whole)
+        check_output(path, "plan cache")  # a FIFO, device, socket or folder there: refused before planning
         plan = self.planner.plan(instance, seed)
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
