@@ -308,3 +308,20 @@ def test_a_stale_or_corrupt_plan_cache_is_planned_again_and_a_fifo_there_does_no
             os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
         except OSError:
             pass
+
+
+def test_the_learning_curve_reads_its_csv_through_the_reader_and_keeps_the_png_mode(tmp_path, fifo):
+    pytest.importorskip("torch")
+    pytest.importorskip("matplotlib")
+    from hetuav_ros.training.ppo import plot_curve
+
+    png = tmp_path / "learning_curve.png"
+    with pytest.raises(InputError, match="FIFO"):
+        within(10, plot_curve, fifo, png)
+    csv_path = tmp_path / "progress.csv"
+    csv_path.write_text("phase,update,charts/episodic_return,charts/makespan_S1\nppo,1,2.0,30\nppo,2,3.0,28\n")
+    png.write_bytes(b"old")
+    png.chmod(0o600)
+    plot_curve(csv_path, png)
+    assert png.read_bytes()[:4] == b"\x89PNG" and (png.stat().st_mode & 0o777) == 0o600
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["learning_curve.png", "pipe.json", "progress.csv"]

@@ -46,7 +46,6 @@ import csv
 import json
 import math
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import dataclass, field, fields, replace
@@ -480,7 +479,9 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    with open(csv_path) as f:
+    from ..core.files import open_text
+
+    with open_text(csv_path, "results", field="progress.csv") as f:  # the bounded reader: regular files only
         rows = list(csv.DictReader(f))
     if not rows:
         return
@@ -515,10 +516,13 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = png_path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    os.replace(tmp, png_path)
+    from ..core.atomic import replacing
+
+    try:
+        with replacing(png_path, suffix=".png") as tmp:  # all or nothing; an existing chart keeps its mode
+            fig.savefig(tmp, dpi=80)
+    finally:
+        plt.close(fig)
 
 
 def _episode_stats(episodes: list[Episode], scenarios) -> dict[str, float]:
