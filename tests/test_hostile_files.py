@@ -325,3 +325,16 @@ def test_the_learning_curve_reads_its_csv_through_the_reader_and_keeps_the_png_m
     plot_curve(csv_path, png)
     assert png.read_bytes()[:4] == b"\x89PNG" and (png.stat().st_mode & 0o777) == 0o600
     assert sorted(x.name for x in tmp_path.iterdir()) == ["learning_curve.png", "pipe.json", "progress.csv"]
+
+
+def test_the_trainer_refuses_a_special_file_in_its_run_folder_before_training(tmp_path):
+    pytest.importorskip("torch")
+    from hetuav_ros.training.ppo import TrainConfig, train
+
+    run = tmp_path / "x"
+    run.mkdir()
+    os.mkfifo(run / "progress.csv")  # appended to by the log: the old open() blocked for ever
+    cfg = TrainConfig(run_dir=str(tmp_path), exp_name="x", scenarios="S1", total_steps=1, progress=False).finish()
+    with pytest.raises(InputError, match="FIFO"):
+        within(20, train, cfg)
+    assert sorted(p.name for p in run.iterdir()) == ["progress.csv"]

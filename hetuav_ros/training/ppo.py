@@ -562,6 +562,10 @@ def greedy_baseline(cfg: TrainConfig) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------- main
+RUN_FILES = ("config.json", "progress.csv", "checkpoint.npz", "policy.npz", "best.npz", "learning_curve.png")
+"""What a run writes in ``<run_dir>/<exp_name>/``."""
+
+
 def train(cfg: TrainConfig) -> Path:
     """Run (or resume) training; returns the run folder."""
     # ---- resume: the stored config wins (except the few fields that steer this process)
@@ -583,8 +587,12 @@ def train(cfg: TrainConfig) -> Path:
         bc_done = int(ckpt.state.get("bc_done", 0))
 
     run = Path(cfg.run_dir) / cfg.exp_name
+    from ..core.atomic import check_output, write_text_atomic
+
+    for name in RUN_FILES:  # a FIFO, device or socket there is refused before any work (the log's open would block)
+        check_output(run / name, "--exp-name")
     run.mkdir(parents=True, exist_ok=True)
-    (run / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    write_text_atomic(run / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
 
     # ---- seeding
     torch.set_num_threads(cfg.torch_threads)
