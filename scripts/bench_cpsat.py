@@ -36,6 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hetuav_ros.core.files import read_json  # noqa: E402
 from hetuav_ros.core.generator import generate  # noqa: E402
 from hetuav_ros.core.model import Instance  # noqa: E402
 from hetuav_ros.core.testsets import load_testset  # noqa: E402
@@ -98,7 +99,7 @@ def load() -> str:
 
 def run_baselines(insts, path: Path) -> dict:
     """Makespan, wall and CPU seconds of every baseline on every instance (cached in ``path``)."""
-    cache = json.loads(path.read_text()) if path.exists() else {}
+    cache = read_json(path, "cache") if path.exists() else {}  # the bounded reader: a FIFO is refused
     for inst in insts:
         for name in BASELINES:
             key = f"{inst.name}/{name}"

@@ -16,10 +16,13 @@ the paired p99 differences (new - old).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hetuav_ros.core.files import read_json  # noqa: E402
 
 TARGET_P99_MS = 50.0
 
@@ -28,7 +31,7 @@ def load(paths: list[str]) -> list[dict]:
     sets = []
     for p in paths:
         try:
-            data = json.loads(Path(p).read_text())
+            data = read_json(p, "results")  # the bounded reader: regular files only, a size cap
             runs = data["runs"]
         except (OSError, ValueError, KeyError, TypeError) as e:
             sys.exit(f"compare_transport_runs: {p}: not a bench_transports result file ({e})")

@@ -16,9 +16,19 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hetuav_ros.core.errors import InputError  # noqa: E402
+from hetuav_ros.core.files import read_text  # noqa: E402
 from hetuav_ros.core.generator import SCENARIOS  # noqa: E402
 from hetuav_ros.core.instance_io import instance_to_json, save_instance  # noqa: E402
 from hetuav_ros.core.testsets import TESTSET_DIR, TESTSET_SIZE, make_testset_instance, testset_path  # noqa: E402
+
+
+def _read(path: Path) -> str | None:
+    """The file's text through the bounded reader; None when it cannot be read (it differs)."""
+    try:
+        return read_text(path, "instance")
+    except InputError:
+        return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
             path = testset_path(scenario, k, args.root)
             if args.check:
                 expected = instance_to_json(inst) + "\n"
-                if not path.is_file() or path.read_text() != expected:
+                if not path.is_file() or _read(path) != expected:
                     print(f"{path}: differs from seed {inst.meta['seed']}", file=sys.stderr)
                     bad += 1
             else:

@@ -338,3 +338,51 @@ def test_the_trainer_refuses_a_special_file_in_its_run_folder_before_training(tm
     with pytest.raises(InputError, match="FIFO"):
         within(20, train, cfg)
     assert sorted(p.name for p in run.iterdir()) == ["progress.csv"]
+
+
+def test_the_launcher_reads_the_uavs_stats_and_metrics_through_the_reader(tmp_path):
+    from hetuav_ros.ros.launch import Swarm
+
+    swarm = Swarm(tmp_path, tmp_path / "instance.json", 2, run_id="r1", domain_id=150)
+    swarm.logs.mkdir(parents=True)
+    swarm.stats_path(0).write_text(json.dumps({"run_id": "r1", "uav": 0, "samples_s": {}}))
+    os.mkfifo(swarm.stats_path(1))  # a UAV that never wrote: the old read blocked for ever
+    try:
+        assert sorted(within(10, swarm.read_uav_stats)) == [0]
+    finally:
+        try:
+            os.close(os.open(swarm.stats_path(1), os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:
+            pass
+
+
+def _load_script(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, LAUNCH.parent / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_scripts_read_their_files_through_the_reader(tmp_path, fifo):
+    r = subprocess.run([sys.executable, str(LAUNCH.parent / "compare_transport_runs.py"),
+                        "--new", str(fifo), "--old", str(fifo)], capture_output=True, text=True, timeout=30)
+    assert r.returncode != 0 and "FIFO" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    with pytest.raises(InputError, match="FIFO"):  # its baseline cache
+        within(10, _load_script("bench_cpsat").run_baselines, [], fifo)
+
+
+def test_make_testsets_check_reads_through_the_reader(tmp_path, monkeypatch):
+    from hetuav_ros.core import testsets
+    from hetuav_ros.core.instance_io import instance_to_json
+
+    mod = _load_script("make_testsets")
+    path = testsets.testset_path("S1", 0, tmp_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(instance_to_json(testsets.make_testset_instance("S1", 0)) + "\n")
+    assert mod._read(path) == path.read_text()
+    monkeypatch.setitem(files.MAX_BYTES, "instance", 16)  # the reader's cap applies: over it, "differs"
+    assert mod._read(path) is None
+    os.mkfifo(tmp_path / "S1" / "x.json")
+    assert within(10, mod._read, tmp_path / "S1" / "x.json") is None

@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..core.errors import HetuavError, InputError
+from ..core.files import read_json
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX
@@ -346,7 +347,7 @@ class Swarm:
         found = {}
         for u in range(self.n):
             try:
-                data = json.loads(self.stats_path(u).read_text())
+                data = read_json(self.stats_path(u), "results")  # the bounded reader: a FIFO is refused
             except (OSError, ValueError):
                 continue
             if isinstance(data, dict) and data.get("run_id") == self.run_id and data.get("uav") == u:
@@ -446,7 +447,7 @@ class Swarm:
         summary = None
         metrics = self.out / "metrics.json"
         if metrics.is_file():
-            summary = json.loads(metrics.read_text())
+            summary = read_json(metrics, "results")
         uav_stats = self.read_uav_stats()
         if summary is not None:
             from .uav_agent import fleet_decision_timing  # numpy only: still no rclpy here
