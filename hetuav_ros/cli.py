@@ -15,16 +15,16 @@ so a failed command leaves no half-written file behind.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
 from . import __version__
-from .core.atomic import file_mode
+from .core.atomic import check_output, replacing
 from .core.errors import HetuavError, InputError, printable
 from .options import add_perturbation_args, missing_dependency, perturbation_from_args
 
@@ -108,6 +108,8 @@ def cmd_gen(args: argparse.Namespace) -> int:
         paths = [out / f"{inst.name}.json" for inst in instances]
     else:
         paths = [out]
+    for path in paths:  # every output checked before any is written: a FIFO, device or socket is refused
+        check_output(path, "-o")
     for inst, path in zip(instances, paths):
         save_instance(inst, path)
     for inst, path in zip(instances, paths):
@@ -240,28 +242,20 @@ def _write_schedule_outputs(instance, schedule, schedule_path: str | None, gantt
     """Write the Gantt chart and the schedule; on any failure neither is left behind.
 
     The chart (the step most likely to fail: matplotlib) is drawn to a temporary file next
-    to its target first, then the schedule is saved, then the chart is renamed into place.
+    to its target first (``core.atomic.replacing``), then the schedule is saved, then the
+    chart is renamed into place: it keeps the mode of a chart it replaces, and a symlink is
+    followed (its target is replaced, the link stays).
     """
     written: list[Path] = []
-    tmp_png: str | None = None
-    try:
+    with contextlib.ExitStack() as stack:
         if gantt_path is not None:
-            target = Path(gantt_path)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp_png = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent)
-            os.close(fd)
+            tmp_png = stack.enter_context(replacing(gantt_path, suffix=".png"))
             _plot(instance, schedule, tmp_png)
-            os.chmod(tmp_png, file_mode())  # mkstemp makes 0600; a chart is an ordinary file
         if schedule_path is not None:
             schedule.save(schedule_path)
             written.append(Path(schedule_path))
-        if tmp_png is not None:
-            os.replace(tmp_png, gantt_path)
-            tmp_png = None
-            written.append(Path(gantt_path))
-    finally:
-        if tmp_png is not None and os.path.exists(tmp_png):
-            os.unlink(tmp_png)
+    if gantt_path is not None:
+        written.append(Path(gantt_path))
     return written
 
 

@@ -386,3 +386,26 @@ def test_make_testsets_check_reads_through_the_reader(tmp_path, monkeypatch):
     assert mod._read(path) is None
     os.mkfifo(tmp_path / "S1" / "x.json")
     assert within(10, mod._read, tmp_path / "S1" / "x.json") is None
+
+
+def test_gen_checks_every_output_before_writing_any(capsys, tmp_path, fifo):
+    line = one_line_exit_2(capsys, ["gen", "--scenario", "S1", "-o", str(fifo)])
+    assert line.startswith("hetuav: error: -o = ") and "FIFO" in line
+    out = tmp_path / "many"
+    out.mkdir()
+    os.mkfifo(out / "S2-seed1.json")
+    line = one_line_exit_2(capsys, ["gen", "--scenario", "S2", "--count", "2", "-o", str(out)])
+    assert line.startswith("hetuav: error: -o = ") and "FIFO" in line
+    assert sorted(p.name for p in out.iterdir()) == ["S2-seed1.json"]  # nothing written
+
+
+def test_gantt_keeps_the_mode_of_the_chart_it_replaces(capsys, tmp_path, instance_file):
+    pytest.importorskip("matplotlib")
+    png = tmp_path / "g.png"
+    png.write_bytes(b"old")
+    png.chmod(0o600)
+    link = tmp_path / "link.png"
+    link.symlink_to(png)
+    assert main(["simulate", str(instance_file), "--gantt", str(link)]) == 0
+    assert link.is_symlink() and png.read_bytes()[:4] == b"\x89PNG" and (png.stat().st_mode & 0o777) == 0o600
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.png", "inst.json", "link.png"]
