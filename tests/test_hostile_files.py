@@ -409,3 +409,18 @@ def test_gantt_keeps_the_mode_of_the_chart_it_replaces(capsys, tmp_path, instanc
     assert main(["simulate", str(instance_file), "--gantt", str(link)]) == 0
     assert link.is_symlink() and png.read_bytes()[:4] == b"\x89PNG" and (png.stat().st_mode & 0o777) == 0o600
     assert sorted(p.name for p in tmp_path.iterdir()) == ["g.png", "inst.json", "link.png"]
+
+
+def test_bench_checks_its_output_files_before_any_run(capsys, tmp_path):
+    out = tmp_path / "bench"
+    out.mkdir()
+    os.mkfifo(out / "summary.md")
+    argv = ["bench", "--scenarios", "S1", "--planners", "greedy", "--instances", "1", "--jobs", "1", "--quiet",
+            "--out", str(out)]
+    line = one_line_exit_2(capsys, argv)
+    assert "--out" in line and "FIFO" in line
+    assert sorted(p.name for p in out.iterdir()) == ["summary.md"]  # no run, nothing written
+    (out / "summary.md").unlink()
+    capsys.readouterr()
+    assert main(argv) == 0 and main(argv) == 0  # an output folder keeps working (a resume)
+    assert (out / "results.csv").is_file() and (out / "summary.md").is_file()

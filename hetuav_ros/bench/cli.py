@@ -15,13 +15,15 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from ..core.atomic import check_output
 from ..core.errors import InputError
+from ..core.files import read_text
 from ..options import add_perturbation_args, missing_dependency, perturbation_from_args
 from ..planners.spec import WRAPPERS, format_spec, parse_spec, planner_from_spec
 from . import report
 from .results import compute_gaps, read_results, row_key, write_results
 from .sweep import RESULTS_CSV as RESULTS_CSV_NAME
-from .sweep import RunSpec, run_sweep
+from .sweep import ERRORS_LOG, RunSpec, run_sweep
 
 PROG = "hetuav"
 DEFAULT_LEVELS = (0.0, 0.1, 0.3, 0.5)
@@ -104,6 +106,7 @@ def run_bench(args: argparse.Namespace) -> int:
     """Run ``hetuav bench`` (see ``BENCH_HELP``); return the exit status."""
     try:
         plan = _check(args)
+        _check_outputs(args, plan)
     except InputError as e:
         sys.stderr.write(f"{PROG}: error: {' '.join(str(e).split())}\n")
         return 2
@@ -184,6 +187,30 @@ def _check(args: argparse.Namespace) -> dict[str, Any]:
     return {"scenarios": scenarios, "planners": planners, "unavailable": unavailable,
             "jobs": jobs, "configs": configs,
             "levels": levels, "paths": paths, "reference": reference, "out": out}
+
+
+def output_files(args: argparse.Namespace, plan: dict[str, Any]) -> list[Path]:
+    """The files a sweep writes in ``--out`` (the schedules too), for ``_check_outputs``."""
+    out: Path = plan["out"]
+    paths = [out / RESULTS_CSV_NAME, out / SWEEPS_LOG, out / ERRORS_LOG, out / "summary.md"]
+    for scen in plan["scenarios"]:
+        if args.robustness:
+            suffix = "" if len(plan["scenarios"]) == 1 else f"_{scen}"
+            paths += [out / f"robustness{suffix}.md"]
+            paths += [out / f"robustness{suffix}_{factor}.png" for factor in report.PERTURBATION_COLUMNS]
+        else:
+            paths += [out / f"makespan_box_{scen}.png"]
+            paths += [out / f"gantt_{scen}_{report.file_label(name)}.png" for name in plan["planners"]]
+    paths += [s.schedule_path() for s in _specs(args, plan) if s.save_schedule]
+    return paths
+
+
+def _check_outputs(args: argparse.Namespace, plan: dict[str, Any]) -> None:
+    """Before any run: refuse an output that is an existing FIFO, device, socket or folder,
+    or one of the ``--reference`` files (``core.atomic.check_output``). results.csv is read
+    and rewritten by design (a resumed sweep keeps its rows)."""
+    for path in output_files(args, plan):
+        check_output(path, "--out", () if path.name == RESULTS_CSV_NAME else args.reference)
 
 
 def _planners(names: Sequence[str] | None) -> list[str]:
@@ -271,7 +298,7 @@ def _run(args: argparse.Namespace, plan: dict[str, Any]) -> int:
     if outcome.new:  # the sweeps that ran something, with their times (a resume alone adds nothing)
         with open(out / SWEEPS_LOG, "a") as f:
             f.write(f"- {machine}: `{command}`: {note}\n")
-    history = (out / SWEEPS_LOG).read_text() if (out / SWEEPS_LOG).exists() else ""
+    history = read_text(out / SWEEPS_LOG, "results") if (out / SWEEPS_LOG).exists() else ""
     written = [out / RESULTS_CSV_NAME]
     written.append(report.write_text(out / "summary.md", report.summary_markdown(
         rows, machine, command, plan["planners"], plan["scenarios"], note, history)))
