@@ -190,6 +190,32 @@ def ros2_uav_ids(args, n: int) -> list[int] | None:
     return ids
 
 
+def check_outputs(args, out: Path, n: int, record: Path | None) -> bool:
+    """Before anything is written or started: refuse a file the mission writes in ``out``
+    (``launch.output_files``) or ``--record`` that is an existing FIFO, device, socket or
+    folder, or is the INSTANCE (``core.atomic.check_output``); ``--record`` must not be one
+    of the folder's files either. The INSTANCE may be the folder's own ``instance.json``
+    (a mission flown again in its folder): it is then kept as it is, not rewritten.
+    Returns whether ``instance.json`` is to be written."""
+    from hetuav_ros.core.atomic import check_output
+    from hetuav_ros.ros.launch import output_files
+
+    inputs = [args.instance] if args.instance else []
+    files = output_files(out, n)
+    copy = True
+    for path in files:
+        if path.name == "instance.json" and inputs and path.exists() and Path(inputs[0]).exists() \
+                and path.samefile(inputs[0]):
+            copy = False  # the input is already the mission's copy
+            continue
+        check_output(path, "-o", inputs)
+    if record is not None:
+        check_output(record, "--record", inputs)
+        if record in {p.resolve() for p in files}:
+            raise Usage(f"--record = {str(record)!r}: is a file the mission writes in {str(out)!r}")
+    return copy
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from hetuav_ros.core.config import SimConfig
@@ -220,10 +246,12 @@ def main(argv=None) -> int:
         _rerun()  # rerun-sdk installed? (one clear line now, not 50 failing processes)
     name = instance.name or (f"{args.scenario}-{args.seed:03d}" if args.scenario else Path(args.instance).stem)
     out = Path(args.output) if args.output else ROOT / "out" / "swarm" / name
+    copy = check_outputs(args, out, instance.n, record)
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("schedule.json", "metrics.json"):
         (out / stale).unlink(missing_ok=True)
-    save_instance(instance, out / "instance.json")
+    if copy:
+        save_instance(instance, out / "instance.json")
     run_id = uuid.uuid4().hex[:12]
     recording_id = str(uuid.uuid4()) if record else ""
     print(f"[{PROG}] {name}: {instance.n} UAV processes + world_sim over {args.transport}, planner {planner}, "

@@ -424,3 +424,48 @@ def test_bench_checks_its_output_files_before_any_run(capsys, tmp_path):
     capsys.readouterr()
     assert main(argv) == 0 and main(argv) == 0  # an output folder keeps working (a resume)
     assert (out / "results.csv").is_file() and (out / "summary.md").is_file()
+
+
+def _launch(*argv, timeout=60):
+    return subprocess.run([sys.executable, str(LAUNCH), *argv, "--discovery-timeout", "20", "--timeout", "60"],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_launch_swarm_refuses_an_output_that_is_special_or_its_input_before_it_starts(tmp_path, instance_file):
+    run = tmp_path / "run"
+    (run / "logs").mkdir(parents=True)
+    os.mkfifo(run / "schedule.json")
+    r = _launch(str(instance_file), "-o", str(run), "--planner", "greedy")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "-o" in lines[0] and "FIFO" in lines[0], r.stderr
+    assert (run / "schedule.json").is_fifo() and not (run / "instance.json").exists()  # not unlinked, nothing written
+    (run / "schedule.json").unlink()
+    os.mkfifo(run / "logs" / "uav_3.log")
+    r = _launch(str(instance_file), "-o", str(run), "--planner", "greedy")
+    assert r.returncode == 2 and "-o" in r.stderr and "FIFO" in r.stderr, r.stderr
+    (run / "logs" / "uav_3.log").unlink()
+    mine = run / "metrics.json"  # an instance kept where the mission writes its metrics
+    mine.write_bytes(instance_file.read_bytes())
+    r = _launch(str(mine), "-o", str(run), "--planner", "greedy")
+    assert r.returncode == 2 and "-o" in r.stderr and "input" in r.stderr, r.stderr
+    assert mine.read_bytes() == instance_file.read_bytes()  # the old launcher unlinked it as a stale output
+    before = instance_file.read_bytes()
+    for record in (instance_file, run / "schedule.json"):
+        r = _launch(str(instance_file), "-o", str(run), "--planner", "greedy", "--record", str(record))
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and "--record" in lines[0], r.stderr
+    assert instance_file.read_bytes() == before
+
+
+@pytest.mark.skipif(__import__("importlib").util.find_spec("zenoh") is None, reason="needs eclipse-zenoh")
+def test_launch_swarm_flies_again_in_its_own_folder_keeping_its_instance(tmp_path, instance_file):
+    run = tmp_path / "run"
+    run.mkdir()
+    inst = run / "instance.json"
+    inst.write_bytes(instance_file.read_bytes())
+    inst.chmod(0o640)
+    ino = inst.stat().st_ino
+    r = _launch(str(inst), "-o", str(run), "--planner", "greedy", "--transport", "zenoh", timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert inst.stat().st_ino == ino and inst.read_bytes() == instance_file.read_bytes()  # not rewritten
+    assert (run / "schedule.json").is_file() and (run / "metrics.json").is_file()

@@ -169,6 +169,17 @@ def _pdeathsig() -> None:  # runs in the child between fork and exec
         pass
 
 
+def output_files(out_dir: str | os.PathLike, n: int) -> list[Path]:
+    """The files a mission of ``n`` UAVs writes in its output folder (the launcher's, the
+    world's and its processes' logs), for the launcher's output checks (``atomic.check_output``)."""
+    out = Path(out_dir)
+    logs = out / "logs"
+    names = [WORLD, ROUTER, BRIDGE, DISCOVERY, *(f"uav_{u}" for u in range(n))]
+    return ([out / "instance.json", out / "schedule.json", out / "metrics.json", logs / f"{WORLD}.stdout",
+             logs / f"{WORLD}.params.json", logs / "uav.params.json"]
+            + [logs / f"{name}.log" for name in names] + [logs / f"uav_{u}.stats.json" for u in range(n)])
+
+
 class Swarm:
     """One mission's processes. Use as a context manager: leaving it always cleans up."""
 
