@@ -217,9 +217,11 @@ def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
 
 
 def test_settings_name_what_was_searched():
-    s = LookaheadPlanner(budget=8, prior="uniform", seed=3).settings()
-    assert s == {"budget": 8, "base": "earliest", "prior": "uniform", "seed": 3}
-    assert LookaheadPlanner().settings() == {"budget": 16, "base": "earliest", "prior": "base"}
+    s = LookaheadPlanner(budget=4, prior="uniform", seed=3).settings()
+    assert s == {"budget": 4, "base": "earliest", "prior": "uniform", "seed": 3}
+    d = LookaheadPlanner().settings()
+    assert d.pop("path").endswith("hetuav_policy.npz")
+    assert d == {"budget": 8, "base": "earliest", "prior": "policy"}
 
 
 def test_a_decision_with_one_legal_action_plays_nothing_out():

@@ -10,10 +10,10 @@ intentions built from what they broadcast):
    simulator handle is ever given to the planner; the view is all it reads, so a UAV node
    (``Belief.view()``) and the simulator (``Simulator.view()``) get the same decision from
    the same view. Speeds and durations are nominal; hidden tasks are not in the model.
-2. **Candidates.** The legal actions, ordered by the prior: ``base`` (the base policy's own
-   choice first, then the rest by flight time), ``policy`` (the learned policy's
-   probabilities for this UAV, from its own LSTM state and window) or ``uniform`` (a seeded
-   shuffle, the base's choice still first). The first ``budget`` are searched.
+2. **Candidates.** The legal actions, the base policy's own choice first, then in the
+   prior's order: ``policy`` (the learned policy's probabilities for this UAV, from its own
+   LSTM state and window), ``base`` (by flight time) or ``uniform`` (a seeded shuffle). The
+   first ``budget`` are searched.
 3. **Play-outs.** Each candidate is applied in a fork of the model and the mission is played
    to its end with the base policy deciding for every UAV, the deciding one included:
    ``earliest`` (``planners.simple.EarliestStartPlanner``: the task whose coalition it
@@ -27,12 +27,13 @@ intentions built from what they broadcast):
    choice wins a tie). With the base's action among the candidates and an exact model this
    is never worse than the base policy (the rollout's cost improvement property).
 
-Options (planner spec ``lookahead:budget=16,base=earliest,...``):
+Options (planner spec ``lookahead:budget=8,base=earliest,prior=policy,...``; the defaults are
+the measured best at the decision cost the project targets, docs/BENCHMARKS.md "Look-ahead"):
 
-- ``budget``: play-outs per decision (int >= 0; default 16). 0 or 1: the base policy's
+- ``budget``: play-outs per decision (int >= 0; default 8). 0 or 1: the base policy's
   action, no search. A decision with one legal action costs nothing.
 - ``base``: ``earliest`` (default), ``greedy`` or ``policy``.
-- ``prior``: ``base`` (default), ``policy`` or ``uniform``.
+- ``prior``: ``policy`` (default), ``base`` or ``uniform``.
 - ``path``: the policy file for ``base=policy`` or ``prior=policy`` (default the shipped one).
 - ``seed``: extra seed of the ``uniform`` prior (mixed with the episode seed and the UAV id).
 - ``time_limit``: opt-in wall-clock cap per decision in seconds (default None: off). Once
@@ -70,7 +71,7 @@ PRIORS = ("base", "policy", "uniform")
 class LookaheadPlanner(OnlinePlanner):
     name = "lookahead"
 
-    def __init__(self, budget: int = 16, base: str = "earliest", prior: str = "base", path: str | None = None,
+    def __init__(self, budget: int = 8, base: str = "earliest", prior: str = "policy", path: str | None = None,
                  seed: int = 0, time_limit: float | None = None):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
@@ -134,6 +135,11 @@ class LookaheadPlanner(OnlinePlanner):
         cands = self._candidates(view, legal, base_action, probs, k)[:self.budget]
         t_stop = None if self.time_limit is None else time.monotonic() + self.time_limit
         model = Simulator.from_view(view, self.config)
+        # a stale view can disagree with the model it implies (a peer's target that its
+        # remaining requirements do not show): search only what both allow; the base's
+        # action, legal in the view, stands when the model allows none of them
+        in_model = model.mask(u)
+        cands = [a for a in cands if in_model[a]]
         best, best_key = base_action, None
         for i, a in enumerate(cands):
             if i and t_stop is not None and time.monotonic() > t_stop:
