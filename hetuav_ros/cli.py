@@ -128,6 +128,9 @@ The instance is a file, or generated from --scenario and --instance-seed (defaul
 arguments, values JSON or a bare string; a wrapper prefixes a spec (online:ga:n_gen=10), and
 its own options follow its name (online:cache=DIR:ga). Syntax: hetuav_ros/planners/spec.py.
 An invalid schedule (a planner or simulator bug) is listed and exits 1; nothing is written.
+Outputs (-o, --gantt, --record) are written all or nothing and keep the mode of a file they
+replace; a symlink is followed (its target is replaced, the link stays); an output that is
+the INSTANCE or an existing FIFO, device or socket is refused, exit 2 (docs/SECURITY.md).
 Metric definitions: docs/METRICS.md (or `hetuav simulate --help-metrics`)."""
 
 SIMULATE_EXAMPLES = """\
@@ -563,7 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="generator seed, >= 0 (default 0)")
     p.add_argument("--count", type=int, default=1, help="write this many instances, seeds seed..seed+K-1 (default 1)")
     p.add_argument("-o", "--output", required=True, metavar="PATH",
-                   help="instance file; with --count (or an existing directory) a directory of <name>.json")
+                   help="instance file; with --count (or an existing directory) a directory of <name>.json "
+                        "(a symlink is followed; a FIFO or device is refused: docs/SECURITY.md)")
     p.set_defaults(func=cmd_gen)
 
     p = sub.add_parser("simulate", help="run a planner on an instance", formatter_class=_FORMATTER,

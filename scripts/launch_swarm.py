@@ -79,7 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulation-time window of the --kill-fraction kills (default 2:15)")
     p.add_argument("--kill-seed", type=int, help="seed of the random kills (default: --seed)")
     p.add_argument("--record", metavar="RRD", help="write the mission's Rerun recording here (one file)")
-    p.add_argument("-o", "--output", metavar="DIR", help="output folder (default out/swarm/<instance name>)")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="output folder (default out/swarm/<instance name>); the files written there and --record "
+                        "are checked first: one that is the INSTANCE or an existing FIFO, device or socket is "
+                        "refused; a symlink is followed (docs/SECURITY.md)")
     p.add_argument("--domain-id", type=int, help="ROS domain id (default: a free-looking one in 101..199)")
     p.add_argument("--transport", choices=("ros2", "zenoh", "mixed"), default="ros2",
                    help="ros2: every node on ROS 2 / DDS; zenoh: every node on Zenoh; mixed: the world and the "
