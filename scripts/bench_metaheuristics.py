@@ -16,24 +16,12 @@ another on one core: solve times are those of a quiet machine only if it is quie
 from __future__ import annotations
 
 import argparse
-import json
-import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hetuav_ros.core.testsets import load_testset  # noqa: E402
-from hetuav_ros.core.validate import validate_schedule  # noqa: E402
-from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-import hetuav_ros.planners.decoding  # noqa: E402,F401  (registers "dispatch")
-
-PLANNERS = ["greedy", "dispatch", "ga", "pso"]
-
-
-def _cell(r: dict) -> str:
-    return f"{r['makespan']:10.2f} /{r['solve_time']:6.2f} /{r['cpu_time']:6.2f}"
+from hetuav_ros.bench.tables import metaheuristics_table  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,42 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--json", type=Path, default=None, help="write every row and the means here")
     args = ap.parse_args(argv)
-
     budget = {k: v for k, v in (("pop_size", args.pop_size), ("n_gen", args.n_gen),
                                 ("time_limit", args.time_limit)) if v is not None}
-    rows = []
-    summary = {}
-    for scenario in args.scenarios:
-        print(f"== {scenario} (first {args.limit}); makespan / wall s / CPU s")
-        print(f"{'instance':10s}" + "".join(f"{name:>26s}" for name in PLANNERS), flush=True)
-        srows = []
-        for inst in load_testset(scenario, limit=args.limit):
-            row = {"scenario": scenario, "instance": inst.name}
-            for name in PLANNERS:
-                planner = get_planner(name, **(budget if name in ("ga", "pso") else {}))
-                cpu = time.process_time()
-                s = run_episode(inst, planner, seed=args.seed)
-                cpu = time.process_time() - cpu
-                problems = validate_schedule(inst, s)
-                if problems:
-                    print(f"{inst.name} {name}: invalid schedule: {problems[0]}", file=sys.stderr)
-                    return 1
-                row[name] = {"makespan": s.metrics["makespan"], "success_rate": s.metrics["success_rate"],
-                             "solve_time": s.planner["solve_time"], "cpu_time": cpu, "info": s.planner.get("info", {})}
-            srows.append(row)
-            print(f"{inst.name:10s}" + "".join(_cell(row[n]) for n in PLANNERS), flush=True)
-        means = {n: {"makespan": statistics.mean(r[n]["makespan"] for r in srows),
-                     "success_rate": statistics.mean(r[n]["success_rate"] for r in srows),
-                     "solve_time": statistics.mean(r[n]["solve_time"] for r in srows),
-                     "cpu_time": statistics.mean(r[n]["cpu_time"] for r in srows)} for n in PLANNERS}
-        print(f"{'mean':10s}" + "".join(_cell(means[n]) for n in PLANNERS))
-        print(f"{'success':10s}" + "".join(f"{means[n]['success_rate']:26.2f}" for n in PLANNERS), flush=True)
-        summary[scenario] = means
-        rows.extend(srows)
-    if args.json:
-        args.json.write_text(json.dumps({"budget": budget, "seed": args.seed, "rows": rows, "means": summary},
-                                        indent=1))
-    return 0
+    return metaheuristics_table(args.scenarios, args.limit, args.seed, budget, args.json)
 
 
 if __name__ == "__main__":

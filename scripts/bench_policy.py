@@ -16,52 +16,13 @@ Also reports mean makespan and task success rate. Prints a Markdown table.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hetuav_ros.core.testsets import load_testset  # noqa: E402
-from hetuav_ros.core.validate import validate_schedule  # noqa: E402
-from hetuav_ros.core.config import SimConfig  # noqa: E402
-from hetuav_ros.planners import get_planner, run_episode  # noqa: E402
-
-STRATEGIES = {
-    "greedy": {"strategy": "greedy"},
-    "sample1": {"strategy": "sample", "n_samples": 1},
-    "sample5": {"strategy": "sample", "n_samples": 5},
-    "sample10": {"strategy": "sample", "n_samples": 10},
-    "sample20": {"strategy": "sample", "n_samples": 20},
-    "boltzmann": {"strategy": "boltzmann", "temperature": 1.0},
-}
-
-
-class Timed:
-    """Wraps a planner and records the wall time of each ``decide``."""
-
-    def __init__(self, planner):
-        self.p = planner
-        self.name, self.kind = planner.name, planner.kind
-        self.times: list[float] = []
-        self.cpu: list[float] = []
-
-    def reset(self, instance, seed):
-        self.p.reset(instance, seed)
-
-    def settings(self):
-        return self.p.settings()
-
-    def decide(self, view):
-        c0, t0 = time.thread_time(), time.perf_counter()
-        a = self.p.decide(view)
-        self.times.append(time.perf_counter() - t0)
-        self.cpu.append(time.thread_time() - c0)
-        return a
+from hetuav_ros.bench.policy_latency import STRATEGIES, policy_cct, policy_latency, print_latency  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -75,47 +36,10 @@ def main(argv=None) -> int:
     ap.add_argument("--cct", default=None, action=argparse.BooleanOptionalAction,
                     help="CCT on or off in the simulator (default: as the policy was trained, from its config)")
     args = ap.parse_args(argv)
-    cct = args.cct
-    if cct is None:
-        from hetuav_ros.policy.checkpoint import load_checkpoint
-        from hetuav_ros.planners.policy import DEFAULT_POLICY
-        cct = bool((load_checkpoint(args.policy or DEFAULT_POLICY).train or {}).get("cct", True))
-    rows = []
-    for sc in args.scenarios.split(","):
-        insts = load_testset(sc, args.instances)
-        for name in args.strategies.split(","):
-            opts = dict(STRATEGIES[name])
-            if args.policy:
-                opts["path"] = args.policy
-            planner = Timed(get_planner("policy", **opts))
-            ms, succ = [], []
-            for inst in insts:
-                sched = run_episode(inst, planner, seed=args.seed, config=SimConfig(cct=cct))
-                errs = validate_schedule(inst, sched)
-                if errs:
-                    raise SystemExit(f"{sc} {name} {inst.name}: invalid schedule: {errs[0]}")
-                ms.append(sched.metrics["makespan"])
-                succ.append(sched.metrics["success_rate"])
-            t = np.array(planner.times[1:]) * 1e3  # the very first call pays one-off set-up
-            cpu = np.array(planner.cpu[1:]) * 1e3
-            rows.append({"scenario": sc, "strategy": name, "instances": len(insts), "decisions": len(planner.times),
-                         "latency_ms_median": float(np.median(t)), "latency_ms_p95": float(np.percentile(t, 95)),
-                         "latency_ms_mean": float(t.mean()), "cpu_ms_median": float(np.median(cpu)),
-                         "cpu_ms_mean": float(cpu.mean()), "makespan": float(np.mean(ms)),
-                         "success": float(np.mean(succ)), "makespans": [float(x) for x in ms]})
-            print(f"{sc} {name:10s} median {rows[-1]['latency_ms_median']:.2f} ms  p95 {rows[-1]['latency_ms_p95']:.2f} ms"
-                  f"  makespan {rows[-1]['makespan']:.2f}  success {rows[-1]['success']:.3f}", file=sys.stderr, flush=True)
-    print(f"\ntorch imported: {'torch' in sys.modules}\n")
-    print("| scenario | strategy | decisions | wall median (ms) | wall p95 (ms) | wall mean (ms) | CPU median (ms) | "
-          "CPU mean (ms) | makespan | success |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['scenario']} | {r['strategy']} | {r['decisions']} | {r['latency_ms_median']:.2f} | "
-              f"{r['latency_ms_p95']:.2f} | {r['latency_ms_mean']:.2f} | {r['cpu_ms_median']:.2f} | {r['cpu_ms_mean']:.2f} | "
-              f"{r['makespan']:.2f} | {r['success']:.3f} |")
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"rows": rows, "torch_imported": "torch" in sys.modules}, indent=2))
+    cct = policy_cct(args.policy) if args.cct is None else args.cct
+    rows = policy_latency(args.policy, args.scenarios.split(","), args.strategies.split(","), args.instances,
+                          args.seed, cct)
+    print_latency(rows, args.json)
     return 0
 
 

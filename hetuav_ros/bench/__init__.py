@@ -6,7 +6,11 @@ every schedule validated, results in ``results.csv`` and reports next to it.
 - ``results``: the CSV columns, the journal, the gaps to CP-SAT's best known and bound;
 - ``report``: ``summary.md``, box plots, robustness tables and plots;
 - ``machine``: the machine line of every report;
-- ``cli``: ``add_bench_parser`` and ``run_bench`` for the ``hetuav`` command line.
+- ``cli``: ``add_bench_parser`` and ``run_bench`` for the ``hetuav`` command line;
+- the measuring loops of the scripts under ``scripts/`` (thin entry points): ``episodes``
+  (a validated, timed episode; ``TimedPlanner``), ``tables`` (baselines, metaheuristics),
+  ``validation`` (policies on validation episodes, the rollout teacher), ``teachers``,
+  ``policy_latency``, ``lookahead``.
 
 docs/BENCHMARKS.md describes the harness and holds the results.
 """

@@ -14,7 +14,6 @@ one run on one machine (absolute times on these machines vary several-fold betwe
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -22,30 +21,9 @@ from typing import Sequence
 import numpy as np
 
 from ..core.testsets import make_testset_instance, testset_name
-from ..core.view import UavView
-from ..planners.base import OnlinePlanner
 from ..planners.episode import run_episode
 from ..planners.spec import planner_from_spec
-
-
-class TimedPlanner(OnlinePlanner):
-    """Wraps an online planner and records the CPU seconds of each of its decisions."""
-
-    def __init__(self, inner: OnlinePlanner):
-        self.inner, self.name, self.kind = inner, inner.name, inner.kind
-        self.cpu: list[float] = []
-
-    def settings(self):
-        return self.inner.settings()
-
-    def reset(self, instance, seed):
-        self.inner.reset(instance, seed)
-
-    def decide(self, view: UavView) -> int:
-        t0 = time.process_time()
-        a = self.inner.decide(view)
-        self.cpu.append(time.process_time() - t0)
-        return a
+from .episodes import TimedPlanner
 
 
 @dataclass
