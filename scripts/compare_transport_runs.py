@@ -2,8 +2,8 @@
 """Compare two sets of ``scripts/bench_transports.py`` result files, mission by mission.
 
     .venv/bin/python scripts/compare_transport_runs.py \\
-        --new docs/results/ros-session6/lease085_after_*.json \\
-        --old docs/results/ros-session6/lease085_before_*.json
+        --new docs/results/swarm-s4-policy/lease085_after_*.json \\
+        --old docs/results/swarm-s4-policy/lease085_before_*.json
 
 Each ``--new`` file is paired with the ``--old`` file in the same position (run them
 alternately, so that a pair saw the same machine load), and within a pair the missions

@@ -42,8 +42,8 @@ def test_bad_input_names_the_file(tmp_path):
     assert r.returncode == 2 and "paired by position" in r.stderr
 
 
-def test_the_shipped_session6_comparison_reads():
-    res = ROOT / "docs" / "results" / "ros-session6"
+def test_the_shipped_liveliness_lease_comparison_reads():
+    res = ROOT / "docs" / "results" / "swarm-s4-policy"
     r = _run("--new", *sorted(map(str, res.glob("lease085_after_*.json"))),
              "--old", *sorted(map(str, res.glob("lease085_before_*.json"))))
     assert r.returncode == 0, r.stderr
