@@ -1,4 +1,4 @@
-"""``python -m hetuav_ros``: the ``hetuav`` command line (``hetuav_ros/cli.py``)."""
+"""``python -m hetuav_ros``: the ``hetuav`` command line (``hetuav_ros/cli/``)."""
 
 import sys
 

@@ -23,7 +23,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(autouse=True)
 def plain_tables(monkeypatch):
     """Plain-text tables whatever is installed, so the output is the same everywhere."""
-    monkeypatch.setattr(cli, "USE_RICH", False)
+    monkeypatch.setattr(cli.output, "USE_RICH", False)
 
 
 @pytest.fixture
@@ -143,7 +143,7 @@ def test_planners_lists_names(capsys):
 
 def test_rich_tables_when_installed(monkeypatch, capsys, instance_file):
     pytest.importorskip("rich")
-    monkeypatch.setattr(cli, "USE_RICH", True)
+    monkeypatch.setattr(cli.output, "USE_RICH", True)
     monkeypatch.setattr(sys.stdout, "isatty", lambda: True, raising=False)
     assert main(["show", str(instance_file)]) == 0
     assert "(0." in capsys.readouterr().out  # positions survive (no markup eaten)

@@ -25,7 +25,7 @@ LAUNCH = Path(__file__).resolve().parents[1] / "scripts" / "launch_swarm.py"
 
 @pytest.fixture(autouse=True)
 def plain_tables(monkeypatch):
-    monkeypatch.setattr(cli, "USE_RICH", False)
+    monkeypatch.setattr(cli.output, "USE_RICH", False)
 
 
 @pytest.fixture

@@ -190,7 +190,7 @@ def test_the_graph_is_read():
     assert len(GRAPH) > 50
     assert "hetuav_ros.core.simulator" in GRAPH["hetuav_ros.planners.episode"]
     # a function-level import counts
-    assert "hetuav_ros.training.ppo" in GRAPH["hetuav_ros.cli"]
+    assert "hetuav_ros.training.ppo" in GRAPH["hetuav_ros.cli.train"]
 
 
 def test_every_module_has_a_layer():
