@@ -7,7 +7,7 @@ Waits ``--after`` seconds (e.g. for a swarm's discovery to end), then reads ever
 process's threads from ``/proc/<pid>/task/*/stat`` twice, ``--window`` seconds apart, and
 prints the CPU they used in between, summed by thread name (``python`` = the interpreter's
 threads, ``dds.ev.0`` = Fast DDS's event thread, ``dds.udp.<port>`` = its receive threads),
-in clock ticks (1/100 s). Linux only. docs/ROS.md, "Session 6", used it on a 50-UAV swarm.
+in clock ticks (1/100 s). Linux only. docs/ROS.md, "Measurements", uses it on a 50-UAV swarm.
 """
 
 from __future__ import annotations

@@ -180,7 +180,7 @@ def test_input_layouts_and_widening_keep_the_outputs():
 
 
 def test_files_without_an_input_layout_are_version_1():
-    """Policy files written before ``obs_version`` existed (the session-3 policy among them)
+    """Policy files written before ``obs_version`` existed (the stage-3 policy of policies/README.md among them)
     store model dimensions without it: they load as layout 1, new configs are layout 2."""
     d = ModelConfig().to_dict()
     assert d.pop("obs_version") == 2

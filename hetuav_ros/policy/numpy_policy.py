@@ -25,7 +25,7 @@ _HALF = np.float32(0.5)
 def expit(x: np.ndarray) -> np.ndarray:
     """The logistic sigmoid, as 0.5 + 0.5 tanh(x / 2): exact in float32 for any x (no overflow),
     and numpy only. ``scipy.special.expit`` cost every UAV process 0.19 s of imports (scipy),
-    9.5 s of CPU for a 50-UAV swarm starting on 2 cores (docs/ROS.md, "Session 6")."""
+    9.5 s of CPU for a 50-UAV swarm starting on 2 cores (docs/ROS.md, "Design decisions")."""
     return _HALF + _HALF * np.tanh(_HALF * x)
 
 

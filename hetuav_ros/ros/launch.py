@@ -9,8 +9,8 @@ transports:
   DDS's simple discovery (every participant meets every other); ``"server"``
   (experimental): the launcher first starts a Fast DDS discovery server for the mission
   (``transport.discovery_server``, on ``127.0.0.1:<free UDP port>``) and every DDS process
-  is its client (at 50 processes not faster than simple discovery on the final code of
-  session 3; docs/ROS.md);
+  is its client (at 50 processes not faster than simple discovery; docs/ROS.md, "Design
+  decisions");
 - ``zenoh``: the same roles over Zenoh (``zenoh_nodes world|uav``). Peer mode by default:
   the world listens on ``tcp/127.0.0.1:<free port>``, every UAV listens on
   ``tcp/127.0.0.1:0`` and connects to it (then meets the others by gossip); multicast

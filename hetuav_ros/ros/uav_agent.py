@@ -50,7 +50,7 @@ class Countdown:
 
 class DecisionTiming:
     """Where the wall time of this UAV's decisions goes inside its process (``stats()``,
-    logged when the node ends; docs/ROS.md "Session 6"). Per decision: ``free_to_decided``
+    logged when the node ends; docs/ROS.md "Measurements"). Per decision: ``free_to_decided``
     (the UAV learnt it was free -> its planner answered: barrier wait, view, decide),
     ``view`` (building the view from the belief) and ``decide`` (``planner.decide``: with the
     policy, observation frame + forward pass), each as wall and as this thread's CPU time

@@ -51,7 +51,7 @@ for 50 UAVs, about a quarter of this 2-core machine. A longer lease cuts that (0
 decision latency 52 -> 39 ms on S4 with the policy), but a stalled process is then lost
 sooner after its last assertion: the worst-case stall it survives is lease / 3 + grace
 (0.62 s here, 0.38 s with 0.85 + 0.1), and with 0.85 s two healthy UAVs were failed
-mid-mission in 36 S4 missions, against none in 21 at 0.5 s (docs/ROS.md, "Session 6").
+mid-mission in 36 S4 missions, against none in 21 at 0.5 s (docs/ROS.md, "Design decisions").
 Kept at 0.5 s."""
 DEATH_GRACE_S = 0.45
 """How long a lost DDS liveliness must last before the world fails the UAV (``death_grace``).
