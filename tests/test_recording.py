@@ -1,4 +1,4 @@
-"""Rerun recordings (hetuav_ros/viz/recording.py): written, merged, then opened and checked.
+"""Rerun recordings (hetuav_ros/viz/recording/): written, merged, then opened and checked.
 
 Needs rerun-sdk (requirements/viz.txt); skipped without it. Rerun's CLI writes analytics
 settings on first use, so every test runs with XDG_CONFIG_HOME / XDG_DATA_HOME in tmp.
