@@ -280,7 +280,7 @@ def test_short_time_limit_still_gives_a_plan():
 def check_integer_solution(inst: Instance, res, sol) -> None:
     """An integer solution is feasible in the model: coverage, every leg of every route in
     ticks (start position -> tasks -> base), and one common start per task."""
-    from hetuav_ros.planners.cpsat import _tt
+    from hetuav_ros.planners.cpsat_residual import _tt
 
     members = sol.coalitions()
     assert sorted(members) == sorted(res.tasks)
@@ -300,7 +300,8 @@ def test_hint_solutions_are_feasible_and_retime_no_later(name):
     """Every hint planner's plan becomes a feasible integer solution whose re-timing (the
     simulator's makespan of its routes) is no later than its integer makespan, and no later
     than the planner's own plan by more than the rounding (the coalitions are only leaner)."""
-    from hetuav_ros.planners.cpsat import _greedy_solution, _plan_solution, _residual
+    from hetuav_ros.planners.cpsat_hints import _greedy_solution, _plan_solution
+    from hetuav_ros.planners.cpsat_residual import _residual
 
     inst = load_testset("S1", 1)[0]
     res = _residual(inst, None, 1000, True)
