@@ -33,6 +33,7 @@ LAYERS = {
     "hetuav_ros.ros.belief": 3,
     "hetuav_ros.ros.uav_agent": 3,
     "hetuav_ros.ros.world_agent": 3,
+    "hetuav_ros.ros.world_discovery": 3,
     # 4: the nodes (ROS 2, Zenoh, the bridge's process), the roles, the launcher
     "hetuav_ros.ros": 4,
     # 5: what drives the layers below: option helpers, benchmarks, training (its teachers

@@ -319,13 +319,13 @@ def test_a_liveliness_lapse_during_discovery_does_not_hold_the_start(comes_back,
     here and than what the hellos vouch for (HELLO_FRESH_S, shortened here to 0.2 s). A loss
     that began before the mission is not a death: whether the liveliness comes back after
     that or never, the UAV answers, is not failed, and the mission is run_episode's."""
-    from hetuav_ros.ros import world_agent
+    from hetuav_ros.ros import world_discovery
 
     inst = generate_scenario("S1", 0)
     ref = run_episode(inst, get_planner("greedy"), seed=0)
     seen = {"lapsed": False, "stalled": False, "restored": False}
     holder = {}
-    monkeypatch.setattr(world_agent, "HELLO_FRESH_S", 0.2)
+    monkeypatch.setattr(world_discovery, "HELLO_FRESH_S", 0.2)
 
     def on_round():
         w = holder["world"]

@@ -64,11 +64,9 @@ from ..transport.base import TOPIC_BROADCAST, TOPIC_WORLD, Transport
 from ..transport.dds import DEATH_GRACE_S
 from .messages import (Codec, Decider, MessageRejected, MessageStats, Rejection, UavBroadcast, WorldState,
                        address, mission_digest)
+from .world_discovery import WorldDiscovery
 
 LOCKSTEP, FREE = "lockstep", "free"
-HELLO_FRESH_S = 2.5
-"""Discovery: a UAV that said hello this recently counts as up while its liveliness lapses
-(UAVs say hello every second)."""
 
 
 @dataclass
@@ -137,7 +135,7 @@ def _ms(x: float | None) -> float | None:
     return None if x is None else round(1000.0 * x, 3)
 
 
-class WorldAgent:
+class WorldAgent(WorldDiscovery):
     """The world simulator of one mission. Drive it with ``tick()`` (and the transport's
     ``spin_once``) until ``finished``; then ``schedule`` and ``stats`` hold the results."""
 
@@ -172,13 +170,7 @@ class WorldAgent:
         self.codec = Codec(run, n, instance.p, instance.d, instance.dim)
         self.msgs = MessageStats(self.log)
         self.stats = DeploymentStats()
-        # discovery
-        self.phase = "discovery"
-        self.alive = np.zeros(n, dtype=bool)
-        self.hello_ok = np.zeros(n, dtype=bool)
-        self.ever_alive = np.zeros(n, dtype=bool)
-        self.last_hello_wall = np.full(n, -math.inf)
-        self.hears: list[set[int]] = [set() for _ in range(n)]
+        self._init_discovery(n)
         # protocol state
         self.seq = 0
         self.last_seq = np.zeros(n, dtype=np.int64)      # highest seq heard per UAV
@@ -210,32 +202,6 @@ class WorldAgent:
             transport.watch_alive(f"uav_{u}", self.on_alive)
 
     # ================================================================== inputs
-    def on_alive(self, name: str, alive: bool) -> None:
-        try:
-            u = int(name.rsplit("_", 1)[1])
-        except (IndexError, ValueError):
-            return
-        if not 0 <= u < self.inst.n:
-            return
-        if alive:
-            self.alive[u] = self.ever_alive[u] = True
-            since = self.awaited.pop(u, None)
-            if since is not None:
-                self.log.info("uav_%d's liveliness is up %.3f s into the mission: from now on judged by it", u,
-                              self.tr.wall_time() - since)
-            since = self.lost_since.pop(u, None)
-            if since is not None:
-                gap = self.tr.wall_time() - since
-                self.stats.liveliness_flaps.append(round(gap, 3))
-                self.log.warning("uav_%d's liveliness came back after %.3f s (< grace %.2f s): still alive", u, gap,
-                                 self.death_grace)
-            return
-        self.alive[u] = False
-        if self.phase == "running" and u not in self.dead and u not in self.awaited:
-            # Dead once the loss lasts death_grace: a process starved of CPU for a moment
-            # misses its lease but recovers; a killed one never does (tick() decides).
-            self.lost_since.setdefault(u, self.tr.wall_time())
-
     def on_broadcast(self, data: bytes) -> None:
         try:
             msg = self.codec.decode_broadcast(data)
@@ -261,19 +227,6 @@ class WorldAgent:
         elif msg.kind == "commit":
             self.stats.commits_heard += 1
         self._progress()
-
-    def _hello(self, msg: UavBroadcast) -> None:
-        u = msg.uav
-        if msg.digest != self.digest:
-            if self.hello_ok[u] or self.msgs.rejected["inconsistent"] < 5:
-                self.log.error("uav_%d has mission digest %s, the world %s: different instance or settings",
-                               u, msg.digest, self.digest)
-            self.hello_ok[u] = False
-            self.msgs.reject(MessageRejected("inconsistent", f"uav_{u}: mission digest {msg.digest}"), "hello")
-            return
-        self.hello_ok[u] = msg.world_seen
-        self.hears[u] = set(msg.peers)
-        self.last_hello_wall[u] = self.tr.wall_time()
 
     def _answer(self, msg: UavBroadcast) -> None:
         u = msg.uav
@@ -326,21 +279,7 @@ class WorldAgent:
             return
         now = self.tr.wall_time()
         if self.phase == "discovery":
-            group = self._mesh()
-            if len(group) == self.inst.n:
-                self._start(now)
-            elif now - self.wall_start > self.discovery_timeout:
-                missing = [u for u in range(self.inst.n) if u not in group]
-                names = ", ".join(f"uav_{u}" for u in missing[:10]) + (" ..." if len(missing) > 10 else "")
-                if not group:
-                    self._abort(f"discovery: no UAV ready after {self.discovery_timeout:.0f} s")
-                    return
-                self.log.error("discovery: %d UAV(s) not ready after %.0f s (%s): starting without them, "
-                               "failed at t=0", len(missing), self.discovery_timeout, names)
-                self.stats.not_discovered = missing
-                self._start(now, missing)
-            elif now - self.last_publish_wall >= 0.5:
-                self._publish_state(now, [])
+            self._discover(now)
             return
         for u, since in list(self.lost_since.items()):
             if now - since >= self.death_grace:
@@ -350,45 +289,6 @@ class WorldAgent:
             self._pace(now)
         self._progress()
         self._timeouts(now)
-
-    def _mesh(self) -> set[int]:
-        """The largest group found (greedily) of ready UAVs that all hear one another."""
-        now = self.tr.wall_time()
-        up = self.alive | (now - self.last_hello_wall <= HELLO_FRESH_S)
-        group = {u for u in range(self.inst.n) if up[u] and self.hello_ok[u]}
-        while group:
-            missing = {u: len(group - {u} - self.hears[u]) for u in group}
-            worst = max(missing, key=lambda u: (missing[u], u))
-            if missing[worst] == 0:
-                return group
-            group.discard(worst)
-        return group
-
-    def _start(self, now: float, missing: list[int] = ()) -> None:
-        self.phase = "running"
-        self.stats.discovery_s = now - self.wall_start
-        self.wall_mission = now
-        self.anchor = (0.0, now)
-        self.log.info("all %d UAVs discovered in %.2f s: mission starts (%s)", self.inst.n,
-                      self.stats.discovery_s, self.mode)
-        if self.recorder is not None:
-            self.recorder.log_instance(self.inst)
-        for u in missing:
-            self._uav_lost(u, "not discovered", progress=False)
-        for u in (int(u) for u in np.flatnonzero(~self.alive)):
-            if u in self.dead:
-                continue
-            # Up by its hellos only: its liveliness lapsed in discovery (a process starved
-            # while fifty start, or stopped) or was never seen. Not failed for a loss that
-            # began before the mission (a grace from the start failed healthy UAVs at t = 0
-            # on a loaded machine, issue 15): judged by silence until its liveliness is up.
-            self.awaited[u] = now
-            lapsed = bool(self.ever_alive[u])
-            (self.stats.liveliness_lapsed if lapsed else self.stats.liveliness_unseen).append(u)
-            self.log.warning("uav_%d's liveliness %s (its hellos are fresh): until it is up, a death of it will "
-                             "show only as silence (%.0f s decision timeout)", u,
-                             "lapsed in discovery" if lapsed else "was never seen", self.decision_timeout)
-        self._progress()
 
     def _pace(self, now: float) -> None:
         """Free mode: move the published clock towards the simulator's time at time_scale."""
