@@ -291,3 +291,25 @@ def test_ablations_train_from_the_same_command(flags):
     opt = torch.optim.Adam(m.parameters(), lr=cfg.learning_rate)
     st = ppo.optimise(m, opt, chunks, cfg, np.random.default_rng(0), ppo.ppo_loss, epochs=1)
     assert np.isfinite(st["losses/total"])
+
+
+def test_init_from_loads_the_weights_and_refuses_another_model(tmp_path):
+    """``--init-from`` (training/checkpoints.py): the run starts from the file's weights; a
+    file of another model size is refused with InputError naming --init-from."""
+    import torch
+
+    from hetuav_ros.training import checkpoints
+
+    cfg = small_cfg()
+    src = ActorCritic(cfg.model_config())
+    checkpoints.save_run(tmp_path, src, torch.optim.Adam(src.parameters()), cfg, {"update": 0})
+    init = small_cfg("--init-from", str(tmp_path / "policy.npz"))
+    model = ActorCritic(init.model_config())
+    checkpoints.load_weights(init, model, torch.optim.Adam(model.parameters()), None)
+    for k, v in model_weights(src).items():
+        np.testing.assert_array_equal(model_weights(model)[k], v)
+    other = ppo.parse_args(["--d-model", "16", "--n-heads", "4", "--ff-hidden", "48",
+                            "--init-from", str(tmp_path / "policy.npz")])
+    bigger = ActorCritic(other.model_config())
+    with pytest.raises(InputError, match="init-from"):
+        checkpoints.load_weights(other, bigger, torch.optim.Adam(bigger.parameters()), None)

@@ -28,7 +28,8 @@ start) -> loop {rollout, GAE, minibatch epochs, logging, checkpoint}.
   losses/policy, losses/value, losses/entropy, losses/approx_kl, losses/clipfrac, ...;
   ``learning_curve.png`` redrawn at each checkpoint.
 - Checkpoints (``checkpoint.py`` format: weights + model dims + this config + Adam
-  state + progress) every ``save_every`` updates to ``runs/<exp_name>/checkpoint.npz``
+  state + progress; resuming, ``--init-from`` and saving live in ``checkpoints.py``)
+  every ``save_every`` updates to ``runs/<exp_name>/checkpoint.npz``
   (and ``policy.npz``, the weights alone); ``--resume`` continues from one.
 - Imitation warm start (optional, ``bc_updates`` > 0): behaviour cloning of the greedy
   planner's decisions (cross-entropy) with the critic fitted to the discounted returns
@@ -48,7 +49,7 @@ import math
 import multiprocessing as mp
 import sys
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -59,10 +60,9 @@ from torch import nn
 from ..core.errors import InputError
 from ..core.generator import SCENARIOS
 from ..core.testsets import TRAINING_SEED_LIMIT
-from ..policy.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from ..policy.features import widen_input_weights
 from ..policy.network import ActorCritic, model_weights
 from ..policy.spec import ModelConfig
+from . import checkpoints
 from .improve import check_teacher
 from .rollout import Episode, RolloutWorker, worker_main
 
@@ -418,36 +418,7 @@ def optimise(model, optimizer, chunks, cfg: TrainConfig, rng, loss_fn, epochs: i
     return {k: float(np.mean(v)) for k, v in stats.items()}
 
 
-# ---------------------------------------------------------------------- checkpoints
-def optimizer_state(model: ActorCritic, optimizer: torch.optim.Adam) -> dict[str, Any] | None:
-    st = optimizer.state
-    params = list(model.parameters())
-    if not all(p in st and "exp_avg" in st[p] for p in params):
-        return None
-    return {"step": int(st[params[0]]["step"]), "exp_avg": [st[p]["exp_avg"].numpy().copy() for p in params],
-            "exp_avg_sq": [st[p]["exp_avg_sq"].numpy().copy() for p in params]}
-
-
-def load_optimizer_state(model: ActorCritic, optimizer: torch.optim.Adam, state: dict[str, Any], src: str) -> None:
-    params = list(model.parameters())
-    if len(state["exp_avg"]) != len(params):
-        raise InputError("optimizer", len(state["exp_avg"]), f"expected state for {len(params)} parameters", src)
-    for p, m, v in zip(params, state["exp_avg"], state["exp_avg_sq"]):
-        if m.shape != tuple(p.shape):
-            raise InputError("optimizer", m.shape, f"expected {tuple(p.shape)}", src)
-        optimizer.state[p] = {"step": torch.tensor(float(state["step"])), "exp_avg": torch.from_numpy(m.copy()),
-                              "exp_avg_sq": torch.from_numpy(v.copy())}
-
-
-def save_run(run: Path, model, optimizer, cfg: TrainConfig, progress: dict[str, Any]) -> None:
-    """``checkpoint.npz`` (resumable: + Adam state) and ``policy.npz`` (weights only)."""
-    w = model_weights(model)
-    info = {"trained_with": "hetuav_ros.training.ppo", "torch": torch.__version__}
-    save_checkpoint(run / "checkpoint.npz", Checkpoint(model.cfg, w, cfg.to_dict(), progress,
-                                                       optimizer_state(model, optimizer), info))
-    save_checkpoint(run / "policy.npz", Checkpoint(model.cfg, w, cfg.to_dict(), progress, None, info))
-
-
+# ---------------------------------------------------------------------- model selection
 def validation_score(row: dict[str, Any], scenarios) -> float:
     """Model selection: mean over scenarios of the greedy validation makespan, + 100 per missed task share."""
     return float(np.mean([row[f"charts/eval_makespan_{s}"] + 100.0 * (1.0 - row[f"charts/eval_success_{s}"])
@@ -569,22 +540,7 @@ RUN_FILES = ("config.json", "progress.csv", "checkpoint.npz", "policy.npz", "bes
 def train(cfg: TrainConfig) -> Path:
     """Run (or resume) training; returns the run folder."""
     # ---- resume: the stored config wins (except the few fields that steer this process)
-    start_update, global_step, bc_done = 0, 0, 0
-    ckpt = None
-    if cfg.resume:
-        ckpt = load_checkpoint(cfg.resume)
-        if ckpt.optimizer is None or ckpt.train is None:
-            raise InputError("--resume", cfg.resume, "not a training checkpoint (no optimizer state or config)")
-        # Fields given on this command line override the stored ones (e.g. a new scenario
-        # mix for a curriculum stage, more total_steps); the model fields must not change.
-        keep = {k: getattr(cfg, k) for k in set(cfg.given) | {"resume", "progress"}}
-        stored = {k: v for k, v in ckpt.train.items() if k in {f.name for f in fields(TrainConfig)}
-                  and not next(f for f in fields(TrainConfig) if f.name == k).metadata.get("derived")}
-        stored.setdefault("obs_version", ckpt.model.obs_version)  # runs from before the field
-        cfg = TrainConfig(**{**stored, **keep}).finish()
-        start_update = int(ckpt.state.get("update", 0))
-        global_step = int(ckpt.state.get("global_step", 0))
-        bc_done = int(ckpt.state.get("bc_done", 0))
+    cfg, ckpt, start_update, global_step, bc_done = checkpoints.resume(cfg)
 
     run = Path(cfg.run_dir) / cfg.exp_name
     from ..core.atomic import check_output, write_text_atomic
@@ -607,21 +563,8 @@ def train(cfg: TrainConfig) -> Path:
     # ---- model and optimizer
     mcfg = cfg.model_config()
     model = ActorCritic(mcfg)
-    if ckpt is None and cfg.init_from:
-        init = load_checkpoint(cfg.init_from)
-        weights = init.weights
-        if init.model.obs_version < mcfg.obs_version and replace(init.model, obs_version=mcfg.obs_version) == mcfg:
-            # an older input layout: the added inputs start with zero weights (same outputs)
-            weights = widen_input_weights(weights, mcfg.d_max, mcfg.dim_max, init.model.obs_version, mcfg.obs_version)
-        elif init.model != mcfg:
-            raise InputError("--init-from", cfg.init_from, f"model {init.model} differs from this run's {mcfg}")
-        model.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in weights.items()})
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5, foreach=True)
-    if ckpt is not None:
-        if ckpt.model != mcfg:
-            raise InputError("--resume", cfg.resume, "model dimensions differ from the stored config")
-        model.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in ckpt.weights.items()})
-        load_optimizer_state(model, optimizer, ckpt.optimizer, cfg.resume)
+    checkpoints.load_weights(cfg, model, optimizer, ckpt)  # resumed, or --init-from (widened), or fresh
 
     metric_cols = (["update", "global_step", "wall_time", "phase", "charts/rollback_penalty", "charts/learning_rate",
                     "charts/sps", "charts/episodic_return", "charts/makespan", "charts/success", "charts/rollbacks",
@@ -661,10 +604,7 @@ def train(cfg: TrainConfig) -> Path:
         row["charts/validation_score"] = score
         if score < best:
             best = score
-            save_checkpoint(run / "best.npz", Checkpoint(model.cfg, model_weights(model), cfg.to_dict(),
-                                                         {**progress_state(update), "best_score": score}, None,
-                                                         {"trained_with": "hetuav_ros.training.ppo",
-                                                          "selected_by": "validation_score"}))
+            checkpoints.save_best(run, model, cfg, {**progress_state(update), "best_score": score})
 
     try:
         # ---- imitation warm start (behaviour cloning of the teacher), before PPO
@@ -688,7 +628,7 @@ def train(cfg: TrainConfig) -> Path:
                       f"value {st.get('losses/value', 0):.3f} eval {[round(row.get(f'charts/eval_makespan_{s}', float('nan')), 2) for s in cfg.scenario_list]}",
                       flush=True)
                 if bc_done % cfg.save_every == 0 or bc_done == cfg.bc_updates:
-                    save_run(run, model, optimizer, cfg, progress_state(start_update))
+                    checkpoints.save_run(run, model, optimizer, cfg, progress_state(start_update))
                     plot_curve(run / "progress.csv", run / "learning_curve.png")
             optimizer = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, eps=1e-5, foreach=True)  # fresh for PPO
 
@@ -725,7 +665,7 @@ def train(cfg: TrainConfig) -> Path:
                 bar.set_postfix(ret=f"{row.get('charts/episodic_return', 0):.2f}", ms=f"{row.get('charts/makespan', 0):.2f}",
                                 kl=f"{st.get('losses/approx_kl', 0):.4f}")
             if update % cfg.save_every == 0 or update == cfg.num_updates:
-                save_run(run, model, optimizer, cfg, progress_state(update))
+                checkpoints.save_run(run, model, optimizer, cfg, progress_state(update))
                 plot_curve(run / "progress.csv", run / "learning_curve.png")
         if bar is not None:
             bar.close()
