@@ -20,13 +20,17 @@ from ..core.testsets import SCENARIOS, TRAINING_SEED_LIMIT
 from ..planners.episode import run_episode
 
 
-def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Mean of (b - a) / mean(a) in percent, and its 95 % half-width."""
+def ci95_half_width(a: np.ndarray) -> float:
+    """The 95 % half-width (Student t) of the mean of ``a``; NaN for fewer than 2 values."""
     from scipy import stats
 
+    return float(stats.t.ppf(0.975, len(a) - 1) * a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
+
+
+def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of (b - a) / mean(a) in percent, and its 95 % half-width."""
     rel = (b - a) / a.mean() * 100.0
-    half = float(stats.t.ppf(0.975, len(rel) - 1) * rel.std(ddof=1) / np.sqrt(len(rel))) if len(rel) > 1 else float("nan")
-    return float(rel.mean()), half
+    return float(rel.mean()), ci95_half_width(rel)
 
 
 def add_episode_args(ap: argparse.ArgumentParser, episodes: int) -> None:
