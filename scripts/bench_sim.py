@@ -22,129 +22,13 @@ episode, and machine information. Targets (sim + obs per decision): <= 250 us on
 from __future__ import annotations
 
 import argparse
-import cProfile
-import datetime
 import json
-import os
-import platform
-import pstats
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-
-from hetuav_ros.core.observation import ObservationBuilder  # noqa: E402
-from hetuav_ros.core.simulator import Simulator  # noqa: E402
-from hetuav_ros.planners import get_planner  # noqa: E402
-
-TARGETS_US = {"S2": 250.0, "S4": 1000.0}
-SIZES = {"S1": (9, 3, 20, 3), "S2": (15, 5, 20, 5), "S3": (25, 5, 20, 5), "S4": (50, 5, 50, 5)}
-
-
-def make_instance(name: str, seed: int):
-    try:
-        from hetuav_ros.core.generator import generate_scenario
-    except ImportError:  # generator not there yet: same sizes, own numpy draw
-        return _fallback_instance(name, seed)
-    return generate_scenario(name, seed)
-
-
-def _fallback_instance(name: str, seed: int):
-    from hetuav_ros.core.model import Instance, Task, UavType
-    n, m, p, d = SIZES[name]
-    rng = np.random.default_rng(seed)
-    ks = rng.choice(np.arange(1, 2**d), size=m, replace=False)
-    skills = [tuple(int((k >> j) & 1) for j in range(d)) for k in ks]
-    fleet = np.sum(np.array(skills), axis=0) * (n // m)
-    tasks = []
-    for _ in range(p):
-        r = np.zeros(d, dtype=int)
-        while not r.any():
-            r = rng.integers(0, np.minimum(fleet, 1) + 1)
-        tasks.append(Task(tuple(rng.random(2)), tuple(int(x) for x in r), float(rng.uniform(0.1, 5.0))))
-    types = tuple(UavType(skills[i], tuple(rng.random(2)), count=n // m) for i in range(m))
-    return Instance(types, tuple(tasks), name=f"{name}-fallback-{seed}")
-
-
-def machine_info() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-        "platform": platform.platform(), "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-    }
-
-
-def run_episode(inst, seed: int, window: int) -> dict:
-    pc = time.perf_counter
-    planner = get_planner("greedy")
-    planner.reset(inst, seed)
-    t0 = pc()
-    sim = Simulator(inst, seed=seed)
-    builders = [ObservationBuilder(inst, window) for _ in range(inst.n)]
-    t_setup = pc() - t0
-    t_sim = t_obs = t_plan = 0.0
-    while not sim.done:
-        a0 = pc()
-        view = sim.view()
-        a1 = pc()
-        builders[view.uav].build(view)
-        a2 = pc()
-        action = planner.decide(view)
-        a3 = pc()
-        sim.act(action)
-        a4 = pc()
-        t_sim += (a1 - a0) + (a4 - a3)
-        t_obs += a2 - a1
-        t_plan += a3 - a2
-    a0 = pc()
-    sched = sim.schedule(planner={"name": "greedy"})
-    t_sched = pc() - a0
-    return {"decisions": sim.decisions, "sim": t_sim, "obs": t_obs, "plan": t_plan, "setup": t_setup,
-            "schedule": t_sched, "makespan": sched.metrics["makespan"], "rollbacks": int(sim.rollbacks.sum())}
-
-
-def bench(name: str, episodes: int, seed0: int, window: int) -> dict:
-    insts = [make_instance(name, seed0 + k) for k in range(episodes)]
-    run_episode(insts[0], seed0, window)  # warm-up (imports, caches)
-    rows = [run_episode(inst, seed0 + k, window) for k, inst in enumerate(insts)]
-    dec = sum(r["decisions"] for r in rows)
-    us = lambda key: 1e6 * sum(r[key] for r in rows) / dec  # noqa: E731
-    per_ep = lambda key: 1e3 * sum(r[key] for r in rows) / len(rows)  # noqa: E731
-    out = {
-        "scenario": name, "n_p_d": [insts[0].n, insts[0].p, insts[0].d], "episodes": episodes,
-        "decisions_per_episode": dec / len(rows),
-        "us_per_decision": {"sim": us("sim"), "obs": us("obs"), "sim+obs": us("sim") + us("obs"), "plan": us("plan")},
-        "ms_per_episode": {"setup": per_ep("setup"), "schedule": per_ep("schedule")},
-        "rollbacks_per_episode": sum(r["rollbacks"] for r in rows) / len(rows),
-        "mean_makespan": float(np.mean([r["makespan"] for r in rows])),
-    }
-    if name in TARGETS_US:
-        out["target_us"] = TARGETS_US[name]
-        out["meets_target"] = out["us_per_decision"]["sim+obs"] <= TARGETS_US[name]
-    return out
-
-
-def profile(name: str, episodes: int, seed0: int, window: int, top: int) -> None:
-    insts = [make_instance(name, seed0 + k) for k in range(episodes)]
-    run_episode(insts[0], seed0, window)
-    prof = cProfile.Profile()
-    prof.enable()
-    for k, inst in enumerate(insts):
-        run_episode(inst, seed0 + k, window)
-    prof.disable()
-    st = pstats.Stats(prof)
-    st.sort_stats("tottime").print_stats(top)
-    st.sort_stats("cumulative").print_stats(top)
+from hetuav_ros.bench.sim_cost import bench, machine_info, profile  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,7 +10,7 @@ every schedule validated, results in ``results.csv`` and reports next to it.
 - the measuring loops of the scripts under ``scripts/`` (thin entry points): ``episodes``
   (a validated, timed episode; ``TimedPlanner``), ``tables`` (baselines, metaheuristics),
   ``validation`` (policies on validation episodes, the rollout teacher), ``teachers``,
-  ``policy_latency``, ``lookahead``, ``cpsat``, ``free_vs_lockstep``.
+  ``policy_latency``, ``lookahead``, ``cpsat``, ``free_vs_lockstep``, ``sim_cost``.
 
 docs/BENCHMARKS.md describes the harness and holds the results.
 """
