@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from hetuav_ros.cli import format_number, print_metrics, print_table  # noqa: E402
 from hetuav_ros.options import add_perturbation_args, perturbation_from_args  # noqa: E402
+from hetuav_ros.core.atomic import write_text_atomic  # noqa: E402
 from hetuav_ros.core.errors import HetuavError, InputError  # noqa: E402
 
 PROG = "launch_swarm"
@@ -302,7 +303,7 @@ def main(argv=None) -> int:
         info = verify_recording(record)
         summary["recording"] = {"path": str(record), "size_bytes": info.get("size_bytes"),
                                 "events_by_kind": info.get("events_by_kind")}
-    (out / "metrics.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    write_text_atomic(out / "metrics.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     if args.json:
         print(json.dumps(summary, allow_nan=False))
     else:

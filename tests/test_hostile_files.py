@@ -469,3 +469,12 @@ def test_launch_swarm_flies_again_in_its_own_folder_keeping_its_instance(tmp_pat
     assert r.returncode == 0, r.stderr[-2000:]
     assert inst.stat().st_ino == ino and inst.read_bytes() == instance_file.read_bytes()  # not rewritten
     assert (run / "schedule.json").is_file() and (run / "metrics.json").is_file()
+
+
+def test_a_long_value_keeps_both_ends_in_the_error_line():
+    from hetuav_ros.core.errors import InputError
+
+    path = "run/" + "deep/" * 30 + "logs/uav_3.log"
+    line = str(InputError("output", path, "is a FIFO"))
+    assert "uav_3.log" in line and line.startswith("output = 'run/deep/") and "..." in line
+    assert "\n" not in line and len(line) < 140

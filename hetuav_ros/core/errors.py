@@ -29,8 +29,8 @@ class InputError(HetuavError, ValueError):
 
     def _line(self) -> str:
         shown = repr(self.value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
+        if len(shown) > 80:  # keep both ends: a path's file name is at its end
+            shown = shown[:45] + "..." + shown[-32:]
         head = f"{self.source}: " if self.source else ""
         return f"{head}{self.field} = {shown}: {self.reason}"
 

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from ..core.atomic import write_text_atomic
 from ..core.errors import HetuavError, InputError
 from ..core.files import read_json
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
@@ -255,7 +256,7 @@ class Swarm:
 
     def _params_file(self, name: str, params: dict[str, Any]) -> Path:
         path = self.logs / f"{name}.params.json"  # JSON is YAML: rclpy reads it too
-        path.write_text(json.dumps({"/**": {"ros__parameters": params}}, indent=1, sort_keys=True) + "\n")
+        write_text_atomic(path, json.dumps({"/**": {"ros__parameters": params}}, indent=1, sort_keys=True) + "\n")
         return path
 
     def uses_dds(self) -> bool:
