@@ -108,3 +108,21 @@ def policy_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("pol") / "random.npz"
     write_random_policy(path)
     return path
+
+
+@pytest.fixture
+def plain_tables(monkeypatch):
+    """Plain-text tables whatever is installed, so the CLI's output is the same everywhere."""
+    from hetuav_ros.cli import output
+
+    monkeypatch.setattr(output, "USE_RICH", False)
+
+
+@pytest.fixture
+def instance_file(tmp_path) -> Path:
+    """S1 seed 7, written by ``hetuav gen``."""
+    from hetuav_ros.cli import main
+
+    path = tmp_path / "inst.json"
+    assert main(["gen", "--scenario", "S1", "--seed", "7", "-o", str(path)]) == 0
+    return path

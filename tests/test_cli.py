@@ -20,17 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.fixture(autouse=True)
-def plain_tables(monkeypatch):
-    """Plain-text tables whatever is installed, so the output is the same everywhere."""
-    monkeypatch.setattr(cli.output, "USE_RICH", False)
-
-
-@pytest.fixture
-def instance_file(tmp_path) -> Path:
-    path = tmp_path / "inst.json"
-    assert main(["gen", "--scenario", "S1", "--seed", "7", "-o", str(path)]) == 0
-    return path
+pytestmark = pytest.mark.usefixtures("plain_tables")  # conftest.py; instance_file too
 
 
 @pytest.fixture

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pytest
 
-from hetuav_ros import cli
 from hetuav_ros.cli import main
 from hetuav_ros.core import files
 from hetuav_ros.core.errors import InputError
@@ -23,16 +22,7 @@ from hetuav_ros.core.errors import InputError
 LAUNCH = Path(__file__).resolve().parents[1] / "scripts" / "launch_swarm.py"
 
 
-@pytest.fixture(autouse=True)
-def plain_tables(monkeypatch):
-    monkeypatch.setattr(cli.output, "USE_RICH", False)
-
-
-@pytest.fixture
-def instance_file(tmp_path) -> Path:
-    path = tmp_path / "inst.json"
-    assert main(["gen", "--scenario", "S1", "--seed", "7", "-o", str(path)]) == 0
-    return path
+pytestmark = pytest.mark.usefixtures("plain_tables")  # conftest.py; instance_file too
 
 
 @pytest.fixture
