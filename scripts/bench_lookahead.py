@@ -12,7 +12,11 @@
         lookahead:budget=4,base=policy,prior=policy lookahead:budget=4,base=earliest,prior=uniform \\
         --out out/la-ablation
 
-Each writes ``results.json`` and ``summary.md`` (with the machine line) into ``--out``;
+    # box plots of several sweeps' results side by side
+    python3 scripts/bench_lookahead.py boxes --results out/bench-lookahead/results.csv \\
+        docs/results/bench-full/results.csv --planners lookahead dispatch ga --out out/la-boxes
+
+``cost`` and ``budget`` write ``results.json`` and ``summary.md`` (with the machine line) into ``--out``;
 ``budget`` also ``budget.png``.
 """
 
@@ -22,7 +26,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hetuav_ros.bench.lookahead import cost_table, plot_budget, run_specs, write_json
+from hetuav_ros.bench.lookahead import cost_table, plot_budget, plot_comparison, run_specs, write_json
 from hetuav_ros.bench.machine import machine_line
 from hetuav_ros.core.atomic import write_text_atomic
 from hetuav_ros.core.errors import HetuavError
@@ -51,6 +55,10 @@ def main(argv=None) -> int:
     b.add_argument("--spec", default="lookahead", help="the spec whose budget varies (default lookahead)")
     b.add_argument("--reference", default="policy",
                    help="a spec run on the same episodes first, the cost ratios' denominator (default policy)")
+    x = sub.add_parser("boxes", help="box plots per scenario of planners from several results.csv files")
+    x.add_argument("--results", nargs="+", type=Path, required=True, help="hetuav bench results.csv files")
+    x.add_argument("--planners", nargs="+", required=True, help="results.csv planner labels, in plot order")
+    x.add_argument("--out", type=Path, required=True)
     for p in (c, b):
         p.add_argument("--instances", type=instance_range, default=instance_range("0-9"))
         p.add_argument("--seed", type=int, default=0)
@@ -62,6 +70,10 @@ def main(argv=None) -> int:
 
     head = f"Machine: {machine_line()}\n\nCommand: `python3 scripts/bench_lookahead.py {' '.join(argv or sys.argv[1:])}`\n\n"
     try:
+        if args.what == "boxes":
+            for path in plot_comparison(args.results, args.planners, args.out):
+                print(f"wrote {path}")
+            return 0
         if args.what == "cost":
             rows = [r.row() for r in run_specs(args.scenario, args.instances, args.specs, args.seed, progress)]
             write_json(args.out / "results.json", rows)

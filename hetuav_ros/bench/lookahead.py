@@ -97,3 +97,29 @@ def write_json(path: Path, data) -> None:
     from ..core.atomic import write_text_atomic
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(data, indent=1))
+
+
+def plot_comparison(csvs: Sequence[Path], planners: Sequence[str], out: Path,
+                    scenarios: Sequence[str] = ("S1", "S2", "S3", "S4")) -> list[Path]:
+    """One box plot per scenario of ``planners`` (results.csv labels, first one first) read
+    from several ``hetuav bench`` results files: ``makespan_box_<S>.png`` in ``out``. A run
+    (planner, scenario, instance, seed) found in several files is taken from the first."""
+    from .report import plot_makespan_boxes, planner_label
+    from .results import read_results
+
+    rows, seen = [], set()
+    for f in csvs:
+        for r in read_results(f):
+            key = (planner_label(r), r["scenario"], r["instance"], r["seed"])
+            if key[0] in planners and key not in seen:
+                seen.add(key)
+                rows.append(r)
+    written = []
+    for s in scenarios:
+        rs = [r for r in rows if r["scenario"] == s]
+        labels = [p for p in planners if any(planner_label(r) == p for r in rs)]
+        if labels:
+            n = len({r["instance"] for r in rs})
+            written.append(plot_makespan_boxes(rs, labels, out / f"makespan_box_{s}.png",
+                                               title=f"{s}: makespan, {n} instances"))
+    return written
