@@ -12,6 +12,8 @@
         lookahead:budget=4,base=policy,prior=policy lookahead:budget=4,base=earliest,prior=uniform \\
         --out out/la-ablation
 
+    # base=policy: the others' LSTM states fresh in play-outs (what a node can do) against true
+    python3 scripts/bench_lookahead.py states --scenario S1 --instances 0-9 --budget 4 --out out/la-states
     # box plots of several sweeps' results side by side
     python3 scripts/bench_lookahead.py boxes --results out/bench-lookahead/results.csv \\
         docs/results/bench-full/results.csv --planners lookahead dispatch ga --out out/la-boxes
@@ -26,7 +28,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hetuav_ros.bench.lookahead import cost_table, plot_budget, plot_comparison, run_specs, write_json
+from hetuav_ros.bench.lookahead import cost_table, others_state_cost, plot_budget, plot_comparison, run_specs, write_json
 from hetuav_ros.bench.machine import machine_line
 from hetuav_ros.core.atomic import write_text_atomic
 from hetuav_ros.core.errors import HetuavError
@@ -59,7 +61,10 @@ def main(argv=None) -> int:
     x.add_argument("--results", nargs="+", type=Path, required=True, help="hetuav bench results.csv files")
     x.add_argument("--planners", nargs="+", required=True, help="results.csv planner labels, in plot order")
     x.add_argument("--out", type=Path, required=True)
-    for p in (c, b):
+    o = sub.add_parser("states", help="base=policy with the others' LSTM states fresh (a node) against true")
+    o.add_argument("--scenario", default="S1")
+    o.add_argument("--budget", type=int, default=4)
+    for p in (c, b, o):
         p.add_argument("--instances", type=instance_range, default=instance_range("0-9"))
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--out", type=Path, required=True)
@@ -74,7 +79,14 @@ def main(argv=None) -> int:
             for path in plot_comparison(args.results, args.planners, args.out):
                 print(f"wrote {path}")
             return 0
-        if args.what == "cost":
+        if args.what == "states":
+            res = others_state_cost(args.scenario, args.instances, args.budget, args.seed, progress)
+            write_json(args.out / "results.json", res)
+            fresh, true = (sum(res[k]) / len(res[k]) for k in ("fresh", "true"))
+            text = head + (f"{args.scenario}, instances {args.instances[0]}-{args.instances[-1]}, "
+                           f"lookahead:budget={args.budget},base=policy,prior=policy: mean makespan "
+                           f"{fresh:.2f} with the others' states fresh (a node), {true:.2f} with their true states")
+        elif args.what == "cost":
             rows = [r.row() for r in run_specs(args.scenario, args.instances, args.specs, args.seed, progress)]
             write_json(args.out / "results.json", rows)
             text = head + f"{args.scenario}, instances {args.instances[0]}-{args.instances[-1]}:\n\n" + cost_table(rows)

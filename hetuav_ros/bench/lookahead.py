@@ -13,6 +13,7 @@ one run on one machine (absolute times on these machines vary several-fold betwe
 
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,3 +124,28 @@ def plot_comparison(csvs: Sequence[Path], planners: Sequence[str], out: Path,
             written.append(plot_makespan_boxes(rs, labels, out / f"makespan_box_{s}.png",
                                                title=f"{s}: makespan, {n} instances"))
     return written
+
+
+def others_state_cost(scenario: str, instances: Sequence[int], budget: int = 4, seed: int = 0,
+                      progress=None) -> dict[str, list[float]]:
+    """What not knowing the others' LSTM states costs ``base=policy``: the same episodes with
+    the others starting fresh in every play-out (what a UAV node can do) and with their true
+    states (possible only here, where one planner object holds every UAV's state)."""
+    from ..planners.lookahead import LookaheadPlanner
+
+    class TrueStates(LookaheadPlanner):
+        def _playout_actor(self, u: int):
+            other = copy.copy(self.policy)
+            other.h, other.c = self.policy.h.copy(), self.policy.c.copy()
+            other.builders = [copy.copy(b) for b in self.policy.builders]
+            return other
+
+    out: dict[str, list[float]] = {"fresh": [], "true": []}
+    for k in instances:
+        inst = make_testset_instance(scenario, k)
+        for name, cls in (("fresh", LookaheadPlanner), ("true", TrueStates)):
+            s = run_episode(inst, cls(budget=budget, base="policy", prior="policy"), seed=seed)
+            out[name].append(float(s.metrics["makespan"]))
+            if progress is not None:
+                progress(f"{testset_name(scenario, k)} others {name}: makespan {s.metrics['makespan']:.2f}")
+    return out
