@@ -12,7 +12,7 @@ from hetuav_ros.core.generator import generate_scenario
 from hetuav_ros.core.model import Instance, Task, UavType
 from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.core.validate import validate_schedule
-from hetuav_ros.core.view import DONE, FLYING, NO_TARGET, OPEN
+from hetuav_ros.core.view import DONE, FLYING, OPEN
 from hetuav_ros.planners import get_planner, run_episode
 from hetuav_ros.planners.lookahead import LookaheadPlanner
 from hetuav_ros.planners.spec import planner_from_spec
@@ -231,4 +231,3 @@ def test_a_decision_with_one_legal_action_plays_nothing_out():
     assert s.metrics["makespan"] == pytest.approx(16.0)
     # 4 decisions: 3 legal, 2 legal, then 1 and the way home (1 each): 3 + 2 play-outs
     assert s.outcome["decisions"] == 4 and planner.playouts == 5
-    assert NO_TARGET == -1

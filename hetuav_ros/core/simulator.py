@@ -122,12 +122,14 @@ def draw_perturbation(instance: Instance, pert: Perturbation, seed: int) -> Pert
 class Simulator:
     def __init__(self, instance: Instance, config: SimConfig | None = None,
                  perturbation: Perturbation | None = None, seed: int = 0,
-                 failures: dict[int, float] | None = None, start: StartState | None = None):
+                 failures: dict[int, float] | None = None, start: StartState | None = None,
+                 view: UavView | None = None):
         """``failures``: explicit failure times {uav: t} (kills, tests), on top of the drawn ones.
-        ``start``: simulate the residual mission from a mid-mission state instead of t = 0."""
+        ``start``: simulate the residual mission from a mid-mission state instead of t = 0.
+        ``view``: the model of the world that view implies (``from_view``)."""
         self.inst = instance
         self._start_state = start
-        self._from_view: UavView | None = None
+        self._from_view = view
         self._explicit_failures = dict(failures or {})
         for u, tf in self._explicit_failures.items():
             if not isinstance(u, (int, np.integer)) or not 0 <= u < instance.n:
@@ -230,17 +232,7 @@ class Simulator:
         view does not see (hidden) are not in the model. ``deciding`` is ``view.uav``; the
         other UAVs freed at this instant (no target, nothing left of their segment) decide
         after it, by id. The model's rules are the simulator's: it IS the simulator."""
-        sim = cls.__new__(cls)
-        sim.inst = view.instance
-        sim._start_state = None
-        sim._explicit_failures = {}
-        sim.cfg = config or SimConfig()
-        sim.pert = Perturbation()
-        sim.seed = int(seed)
-        sim.t_limit = sim.cfg.t_limit if sim.cfg.t_limit is not None else sim.inst.t_limit
-        sim._from_view = view
-        sim._reset()
-        return sim
+        return cls(view.instance, config, seed=seed, view=view)
 
     def _restore_view(self, view: UavView) -> None:
         """Set the state of ``from_view`` (see there); the queue holds what the view implies."""

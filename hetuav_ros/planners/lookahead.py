@@ -86,7 +86,6 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("time_limit", time_limit, "must be a finite number of seconds > 0, or omitted")
         self.budget, self.base, self.prior = int(budget), base, prior
         self.seed, self.time_limit = int(seed), time_limit
-        self.path = path
         self.config = SimConfig()
         """The rules the model plays by: the paper's (CCT on, its parameters)."""
         self.rule = EarliestStartPlanner() if base == "earliest" else GreedyPlanner()
