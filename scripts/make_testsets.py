@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Write (or check) the fixed test sets: data/testsets/<S>/<S>-000.json .. <S>-049.json.
 
-Seeds: instance k of scenario S1..S4 has seed 1_000_000 * (1..4) + k (see
+Seeds: instance k of scenario S1, S2, S3, S4, SP has seed 1_000_000 * (1..5) + k (see
 hetuav_ros/core/testsets.py and data/testsets/README.md).
 
     python3 scripts/make_testsets.py           # (re)write every file

@@ -55,6 +55,7 @@ def test_scenario_table():
     assert SCENARIOS == {
         "S1": ScenarioSpec(9, 3, 20, 3), "S2": ScenarioSpec(15, 5, 20, 5),
         "S3": ScenarioSpec(25, 5, 20, 5), "S4": ScenarioSpec(50, 5, 50, 5),
+        "SP": ScenarioSpec(15, 5, 20, 5, "specialists"),
     }
     with pytest.raises(AttributeError):
         SCENARIOS["S1"].n = 3  # frozen
@@ -135,7 +136,7 @@ def test_bad_arguments(kwargs, field):
 
 
 def test_unknown_scenario():
-    with pytest.raises(InputError, match="unknown scenario; known: S1, S2, S3, S4"):
+    with pytest.raises(InputError, match="unknown scenario; known: S1, S2, S3, S4, SP"):
         generate_scenario("S9", 0)
 
 

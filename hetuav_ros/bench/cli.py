@@ -76,7 +76,7 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
                               formatter_class=argparse.RawDescriptionHelpFormatter,
                               description=BENCH_HELP, epilog=BENCH_EXAMPLES)
     p.add_argument("--scenarios", nargs="+", metavar="S",
-                   help=f"test sets to run (default S1 S2 S3 S4; {ROBUSTNESS_SCENARIO} with --robustness)")
+                   help=f"test sets to run: S1..S4, SP (default S1 S2 S3 S4; {ROBUSTNESS_SCENARIO} with --robustness)")
     p.add_argument("--planners", nargs="+", metavar="SPEC",
                    help="planner specs NAME[:KEY=VALUE,...], or 'all' (default: every planner available with "
                         "its default options, see 'hetuav planners')")
@@ -120,10 +120,10 @@ def _error(option: str, value: Any, reason: str) -> BenchInputError:
 
 def _check(args: argparse.Namespace) -> dict[str, Any]:
     from ..core.config import Perturbation
-    from ..core.generator import SCENARIOS
+    from ..core.generator import PAPER_SCENARIOS, SCENARIOS
     from ..core.testsets import TESTSET_SIZE, testset_paths
 
-    scenarios = args.scenarios or ([ROBUSTNESS_SCENARIO] if args.robustness else list(SCENARIOS))
+    scenarios = args.scenarios or ([ROBUSTNESS_SCENARIO] if args.robustness else list(PAPER_SCENARIOS))
     for s in scenarios:
         if s not in SCENARIOS:
             raise _error("--scenarios", s, f"unknown scenario; known: {', '.join(SCENARIOS)}")

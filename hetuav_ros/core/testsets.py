@@ -1,7 +1,8 @@
 """The fixed test sets: 50 instances per scenario in ``data/testsets/<S>/<S>-<kkk>.json``.
 
-Instance k of scenario S (index i = 1..4 for S1..S4) is ``generate_scenario(S, seed)``
-with seed = 1_000_000 * i + k, named ``<S>-<kkk>``. Training must draw its seeds below
+Instance k of scenario S (index i = 1..5 for S1, S2, S3, S4, SP: its place in
+``SCENARIOS``) is ``generate_scenario(S, seed)`` with seed = 1_000_000 * i + k, named
+``<S>-<kkk>``; SP's seeds are 5_000_000..5_000_049. Training must draw its seeds below
 ``TRAINING_SEED_LIMIT`` so that it never sees a test instance. ``scripts/make_testsets.py``
 writes (or checks) the files.
 """
@@ -28,7 +29,7 @@ def _index(scenario: str) -> int:
 
 
 def testset_seed(scenario: str, k: int) -> int:
-    """Seed of instance k (0 <= k < TESTSET_SIZE) of ``scenario``: 1_000_000 * (1..4) + k."""
+    """Seed of instance k (0 <= k < TESTSET_SIZE) of ``scenario``: 1_000_000 * (1..5) + k."""
     if not 0 <= k < TESTSET_SIZE:
         raise InputError("k", k, f"test-set instances are numbered 0..{TESTSET_SIZE - 1}", "testsets")
     return TRAINING_SEED_LIMIT * _index(scenario) + k
