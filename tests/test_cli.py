@@ -239,7 +239,28 @@ def test_bad_generator_values(tmp_path, capsys):
     assert "dim = 4" in line
     line = usage_error(capsys, ["gen", "--scenario", "S1", "--seed", "3", "--count", "0", "-o", str(tmp_path / "d")])
     assert "--count = 0" in line
+    line = usage_error(capsys, ["gen", "--scenario", "S1", "--fleet", "foo", "-o", str(tmp_path / "a.json")])
+    assert line == "hetuav: error: --fleet = 'foo': unknown fleet family; known: paper, specialists, mixed"
+    line = usage_error(capsys, ["gen", "--n", "6", "--m", "2", "--p", "4", "--d", "3", "--fleet", "specialists",
+                                "-o", str(tmp_path / "a.json")])
+    assert "m = 2" in line and "specialists" in line
     assert files_in(tmp_path) == []
+
+
+def test_gen_fleet_families(tmp_path, capsys):
+    """--fleet reaches the generator; --scenario SP is the SP test set's generator (specialists)."""
+    from hetuav_ros.core.instance_io import load_instance
+
+    out = tmp_path / "sp.json"
+    assert main(["gen", "--scenario", "SP", "--seed", "5000007", "-o", str(out)]) == 0
+    committed = load_instance(Path(__file__).resolve().parents[1] / "data" / "testsets" / "SP" / "SP-007.json")
+    got = load_instance(out)
+    assert (got.uav_types, got.tasks, got.meta["params"]) == (committed.uav_types, committed.tasks,
+                                                                committed.meta["params"])
+    assert main(["gen", "--scenario", "S2", "--fleet", "specialists", "--seed", "3", "-o", str(out)]) == 0
+    assert [sum(t.skills) for t in load_instance(out).uav_types] == [1] * 5
+    assert main(["gen", "--n", "8", "--m", "4", "--p", "6", "--d", "4", "--fleet", "mixed", "-o", str(out)]) == 0
+    assert [sum(t.skills) >= 2 for t in load_instance(out).uav_types] == [False, False, True, True]
 
 
 def test_conflicting_or_missing_instance(capsys, instance_file):

@@ -13,7 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hetuav_ros.core.errors import InputError
-from hetuav_ros.core.generator import GENERATOR_ID, SCENARIOS, ScenarioSpec, generate, generate_scenario
+from hetuav_ros.core.generator import (
+    FLEETS, GENERATOR_ID, PAPER_SCENARIOS, SCENARIOS, ScenarioSpec, generate, generate_scenario,
+)
 from hetuav_ros.core.instance_io import instance_digest, instance_from_dict, instance_to_dict, instance_to_json
 from hetuav_ros.core.model import Instance, coverable
 from hetuav_ros.core import testsets as ts  # a module: its testset_* functions are not tests
@@ -21,6 +23,11 @@ from hetuav_ros.core import testsets as ts  # a module: its testset_* functions 
 SCHEMA = jsonschema.Draft202012Validator(
     json.loads((Path(__file__).resolve().parents[1] / "msg_schemas" / "instance.schema.json").read_text())
 )
+
+
+PAPER_TESTSETS_SHA256 = "fe636d7d95a243405f52d6fa180b65328be42fc95021287e15246658e20d085c"
+"""sha256 of the 200 S1-S4 files, S1-000 .. S4-049 concatenated: the bytes of the paper's test sets,
+pinned (regenerating them together with a changed generator would pass the seed check below)."""
 
 
 def check_generated(inst: Instance, duration_max: float = 5.0, r_max: int = 1) -> None:
@@ -45,6 +52,7 @@ def test_scenario_sizes(name):
     inst = generate_scenario(name, 123)
     assert (inst.n, inst.m, inst.p, inst.d, inst.dim) == (spec.n, spec.m, spec.p, spec.d, 2)
     assert all(t.count == spec.n // spec.m for t in inst.uav_types)
+    assert inst.meta["params"].get("fleet", "paper") == spec.fleet
     assert all(t.speed == 0.2 for t in inst.uav_types) and inst.t_limit == 100.0
     assert inst.name == f"{name}-seed123"
     assert inst.meta["scenario"] == name and inst.meta["seed"] == 123 and inst.meta["generator"] == GENERATOR_ID
@@ -159,12 +167,106 @@ def test_generation_always_valid(d, data, per_type, p, seed, r_max, dim):
     assert again == inst and instance_digest(again) == instance_digest(inst)
 
 
+# ---- fleet families -----------------------------------------------------------------------
+def unit_index(skills: tuple[int, ...]) -> int:
+    """The skill of a one-skill vector."""
+    assert sorted(skills) == [0] * (len(skills) - 1) + [1], skills
+    return skills.index(1)
+
+
+@settings(max_examples=100, deadline=None)
+@given(d=st.integers(1, 8), per_type=st.integers(1, 4), p=st.integers(1, 40), seed=st.integers(0, 2**63))
+def test_specialists_one_skill_per_type_binary_coverable_requirements(d, per_type, p, seed):
+    inst = generate(d * per_type, d, p, d, seed, fleet="specialists")
+    assert [unit_index(t.skills) for t in inst.uav_types] == list(range(d))  # type k has skill k alone
+    for t in inst.tasks:
+        assert set(t.requirement) <= {0, 1} and 1 <= sum(t.requirement) <= d
+        assert coverable(t.requirement, inst.uav_skills)
+    assert inst.meta["params"]["fleet"] == "specialists"
+    check_generated(inst)
+    assert generate(d * per_type, d, p, d, seed, fleet="specialists") == inst
+
+
+def test_specialists_number_of_skills_is_uniform_and_the_subset_too():
+    """5000 tasks, d = 5: each count 1..5 about 1/5 of them; each skill in about 3/5 (mean count / d)."""
+    inst = generate(5, 5, 5000, 5, 1, fleet="specialists")
+    reqs = np.array([t.requirement for t in inst.tasks])  # (5000, 5)
+    freq = np.bincount(reqs.sum(axis=1), minlength=6)[1:] / 5000
+    assert np.all(np.abs(freq - 0.2) < 0.025), freq
+    assert np.all(np.abs(reqs.mean(axis=0) - 0.6) < 0.03), reqs.mean(axis=0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(d=st.integers(2, 6), data=st.data(), per_type=st.integers(1, 3), p=st.integers(1, 30),
+       seed=st.integers(0, 2**63), r_max=st.integers(1, 3))
+def test_mixed_half_specialists_half_multi_skill(d, data, per_type, p, seed, r_max):
+    m = data.draw(st.integers(1, min(2 * d, 8)), label="m")
+    s = -(-m // 2)
+    if m - s > 2**d - 1 - d:
+        return
+    inst = generate(m * per_type, m, p, d, seed, fleet="mixed", r_max=r_max)
+    skills = [t.skills for t in inst.uav_types]
+    assert len({unit_index(k) for k in skills[:s]}) == s          # ceil(m/2) specialists, distinct skills
+    assert all(sum(k) >= 2 for k in skills[s:])                   # the others: two skills or more
+    assert inst.meta["params"]["fleet"] == "mixed"
+    check_generated(inst, r_max=r_max)                            # distinct, coverable, within r_max
+    assert generate(m * per_type, m, p, d, seed, fleet="mixed", r_max=r_max) == inst
+
+
+def test_paper_is_the_default_family_and_is_not_recorded():
+    for name in PAPER_SCENARIOS:
+        a = generate_scenario(name, 17)
+        assert generate_scenario(name, 17, fleet="paper") == a and "fleet" not in a.meta["params"]
+    assert generate(9, 3, 20, 3, 4, fleet="paper") == generate(9, 3, 20, 3, 4)
+
+
+def test_families_differ_on_the_same_seed():
+    digests = {instance_digest(generate_scenario("S2", 8, fleet=f)) for f in FLEETS}
+    assert len(digests) == len(FLEETS)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(fleet="foo"), "fleet"),
+    (dict(fleet="specialists", m=3, n=6, d=4), "m"),              # one type per skill: m = d
+    (dict(fleet="specialists", r_max=2), "r_max"),                # binary requirements
+    (dict(fleet="mixed", m=7, n=7, d=3), "m"),                    # 4 specialists > 3 skills
+    (dict(fleet="mixed", m=4, n=4, d=2), "m"),                    # 2 multi-skill types, only (1, 1) exists
+])
+def test_bad_family_arguments(kwargs, field):
+    with pytest.raises(InputError) as info:
+        generate(**{**dict(n=6, m=3, p=3, d=3, seed=0), **kwargs})
+    assert info.value.field == field and str(info.value).startswith(f"generator: {field} = ")
+    assert generate(3, 3, 3, 2, 0, fleet="mixed").uav_types[2].skills == (1, 1)  # the limit case fits
+
+
 # ---- the fixed test sets ------------------------------------------------------------------
 def test_testset_seeds():
     assert ts.testset_seed("S2", 7) == 2_000_007
     seeds = {ts.testset_seed(s, k) for s in SCENARIOS for k in range(ts.TESTSET_SIZE)}
     assert len(seeds) == len(SCENARIOS) * ts.TESTSET_SIZE
     assert min(seeds) >= ts.TRAINING_SEED_LIMIT
+    sp = {ts.testset_seed("SP", k) for k in range(ts.TESTSET_SIZE)}
+    assert sp == set(range(5_000_000, 5_000_050))                 # its own range, above training's
+    assert not sp & {ts.testset_seed(s, k) for s in PAPER_SCENARIOS for k in range(ts.TESTSET_SIZE)}
+
+
+def test_paper_testset_bytes_are_pinned():
+    import hashlib
+
+    h = hashlib.sha256()
+    for s in PAPER_SCENARIOS:
+        for k in range(ts.TESTSET_SIZE):
+            h.update(ts.testset_path(s, k).read_bytes())
+    assert h.hexdigest() == PAPER_TESTSETS_SHA256
+
+
+def test_sp_testset_is_specialists():
+    for inst in ts.load_testset("SP"):
+        assert (inst.n, inst.m, inst.p, inst.d) == (15, 5, 20, 5)
+        assert [unit_index(t.skills) for t in inst.uav_types] == list(range(5))
+        assert all(t.count == 3 and t.speed == 0.2 for t in inst.uav_types)
+        assert all(set(t.requirement) <= {0, 1} and 1 <= sum(t.requirement) <= 5 for t in inst.tasks)
+        assert inst.meta["params"]["fleet"] == "specialists" and inst.meta["scenario"] == "SP"
     with pytest.raises(InputError):
         ts.testset_seed("S1", ts.TESTSET_SIZE)
 

@@ -70,6 +70,41 @@ def test_test_set_seeds_are_refused():
         w.collect(0, 0.0, greedy=True, episodes=[("S1", 1_000_003)])
 
 
+def test_sp_test_set_seeds_are_refused():
+    from hetuav_ros.core.testsets import testset_seed
+
+    cfg = small_cfg("--scenarios", "SP")
+    m = ActorCritic(cfg.model_config())
+    w = RolloutWorker(m.cfg, ["SP"], [1.0], 0, envs=1)
+    w.set_weights(model_weights(m))
+    for k in (0, 49):
+        with pytest.raises(ValueError, match="test-set"):
+            w.collect(0, 0.0, greedy=True, episodes=[("SP", testset_seed("SP", k))])
+
+
+@pytest.mark.parametrize("scenario, fleet, one_skill", [
+    ("S1", "specialists", [True, True, True]), ("S2", "mixed", [True] * 3 + [False] * 2), ("SP", None, [True] * 5),
+])
+def test_training_instances_follow_the_fleet_family(scenario, fleet, one_skill):
+    cfg = small_cfg("--scenarios", scenario, *(["--fleet", fleet] if fleet else []))
+    assert cfg.fleet == (fleet or "")
+    m = ActorCritic(cfg.model_config())
+    w = RolloutWorker(m.cfg, [scenario], [1.0], 0, envs=1, fleet=cfg.fleet or None)
+    w.set_weights(model_weights(m))
+    (ep,) = w.collect(0, 0.0, greedy=True, episodes=[(scenario, 123)])
+    (env,) = w._envs.values()
+    assert ep.seed == 123 and env.instance.meta["seed"] == 123
+    assert [sum(t.skills) == 1 for t in env.instance.uav_types] == one_skill
+    assert env.instance.meta["params"]["fleet"] == (fleet or "specialists")
+
+
+def test_fleet_option_is_checked():
+    with pytest.raises(InputError, match="--fleet = 'foo': unknown fleet family; known: paper, specialists, mixed"):
+        ppo.parse_args(["--fleet", "foo"])
+    assert ppo.parse_args(["--fleet", "mixed", "--scenarios", "S1,SP"]).fleet == "mixed"
+    assert ppo.main(["--fleet", "foo"]) == 2
+
+
 def test_one_update_lowers_the_loss_on_a_fixed_batch():
     cfg = small_cfg("--scenarios", "S1", "--learning-rate", "1e-3", "--minibatch-size", "100000")
     model, eps = collect(cfg, 150)

@@ -12,9 +12,15 @@ from .common import _FORMATTER, EXIT_OK, CliError
 GEN_HELP = """\
 Generate random problem instances (paper section 5.1) and write them as instance files.
 
-Either name a scenario (its sizes; any size option given too overrides it) or give all of
---n, --m, --p and --d. The same options and seed always give the same instance. With
---count K, seeds seed..seed+K-1 are written into the directory -o, one <name>.json each.
+Either name a scenario (its sizes and fleet family; any size option or --fleet given too
+overrides it) or give all of --n, --m, --p and --d. The same options and seed always give
+the same instance. With --count K, seeds seed..seed+K-1 are written into the directory -o,
+one <name>.json each.
+
+Fleet families (--fleet; docs/INSTANCES.md): paper (the paper's: distinct random skill
+vectors), specialists (m = d types, type k has skill k alone; each task needs a uniform
+number 1..d of skills, a uniform subset), mixed (ceil(m/2) specialist types, the others two
+skills or more; requirements as paper's).
 
 Scenarios: {scenarios}.
 The fixed evaluation instances are in data/testsets/ (never generate with seeds >= 1_000_000
@@ -24,17 +30,21 @@ GEN_EXAMPLES = """\
 examples:
   hetuav gen --scenario S1 --seed 7 -o inst.json
   hetuav gen --n 9 --m 3 --p 20 --d 3 --r-max 2 --dim 3 --seed 1 -o big.json
-  hetuav gen --scenario S2 --seed 100 --count 10 -o instances/"""
+  hetuav gen --scenario S2 --seed 100 --count 10 -o instances/
+  hetuav gen --scenario S2 --fleet specialists --seed 3 -o spec.json
+  hetuav gen --scenario SP --seed 12 -o sp.json                          # specialists, SP sizes"""
 
 
 def cmd_gen(args: argparse.Namespace) -> int:
-    from ..core.generator import generate, generate_scenario
+    from ..core.generator import FLEETS, generate, generate_scenario
     from ..core.instance_io import save_instance
 
     if args.count < 1:
         raise CliError(f"--count = {args.count}: must be an integer >= 1")
+    if args.fleet is not None and args.fleet not in FLEETS:
+        raise CliError(f"--fleet = {args.fleet!r}: unknown fleet family; known: {', '.join(FLEETS)}")
     sizes = {k: getattr(args, k) for k in ("n", "m", "p", "d") if getattr(args, k) is not None}
-    options: dict[str, Any] = {k: getattr(args, k) for k in ("r_max", "speed", "dim", "duration_max")
+    options: dict[str, Any] = {k: getattr(args, k) for k in ("r_max", "speed", "dim", "duration_max", "fleet")
                                if getattr(args, k) is not None}
     if args.scenario is None:
         missing = [f"--{k}" for k in ("n", "m", "p", "d") if k not in sizes]
@@ -45,8 +55,9 @@ def cmd_gen(args: argparse.Namespace) -> int:
         if args.scenario is not None:
             return generate_scenario(args.scenario, seed, **sizes, **options)
         s = sizes
-        return generate(s["n"], s["m"], s["p"], s["d"], seed, name=f"n{s['n']}m{s['m']}p{s['p']}d{s['d']}-seed{seed}",
-                        **options)
+        family = "" if options.get("fleet", "paper") == "paper" else f"-{options['fleet']}"
+        return generate(s["n"], s["m"], s["p"], s["d"], seed,
+                        name=f"n{s['n']}m{s['m']}p{s['p']}d{s['d']}{family}-seed{seed}", **options)
 
     # Generate everything first: a bad option fails before any file is written.
     instances = [make(seed) for seed in range(args.seed, args.seed + args.count)]
@@ -70,10 +81,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
     """Add ``gen`` to the ``hetuav`` sub-commands."""
     from ..core.generator import SCENARIOS
 
-    scenarios = ", ".join(f"{k} (n={s.n} m={s.m} p={s.p} d={s.d})" for k, s in SCENARIOS.items())
+    scenarios = ", ".join(f"{k} (n={s.n} m={s.m} p={s.p} d={s.d}{'' if s.fleet == 'paper' else ' ' + s.fleet})"
+                          for k, s in SCENARIOS.items())
     p = sub.add_parser("gen", help="generate instance files", formatter_class=_FORMATTER,
                        description=GEN_HELP.format(scenarios=scenarios), epilog=GEN_EXAMPLES)
-    p.add_argument("--scenario", help="scenario name: S1..S4 (sets n, m, p, d)")
+    p.add_argument("--scenario", help="scenario name: S1..S4, SP (sets n, m, p, d and the fleet family)")
+    p.add_argument("--fleet", metavar="FAMILY",
+                   help="fleet family: paper, specialists or mixed (default: the scenario's; paper without one)")
     p.add_argument("--n", type=int, help="number of UAVs (divisible by --m)")
     p.add_argument("--m", type=int, help="number of UAV types")
     p.add_argument("--p", type=int, help="number of tasks")

@@ -58,7 +58,7 @@ import torch
 from torch import nn
 
 from ..core.errors import InputError
-from ..core.generator import SCENARIOS
+from ..core.generator import FLEETS, SCENARIOS, generate_scenario
 from ..core.testsets import TRAINING_SEED_LIMIT
 from ..policy.network import ActorCritic, model_weights
 from ..policy.spec import ModelConfig
@@ -78,7 +78,9 @@ class TrainConfig:
     exp_name: str = _f("ppo", "run name: outputs go to <run_dir>/<exp_name>/")
     run_dir: str = _f("runs", "parent folder of the runs")
     seed: int = _f(1, "seed of torch, the episode draws and the sampling")
-    scenarios: str = _f("S1,S2", "training scenario mix, comma separated (S1..S4)")
+    scenarios: str = _f("S1,S2", "training scenario mix, comma separated (S1..S4, SP)")
+    fleet: str = _f("", "fleet family of every training instance: paper, specialists or mixed (docs/INSTANCES.md); "
+                        "empty = each scenario's own (paper for S1..S4, specialists for SP)")
     scenario_weights: str = _f("", "relative weights of the scenarios, comma separated (default: equal)")
     total_steps: int = _f(2_000_000, "PPO decisions to collect in all (imitation not counted)")
     buffer_size: int = _f(2048, "decisions per update (whole episodes: at least this many)")
@@ -143,6 +145,14 @@ class TrainConfig:
                 raise InputError("--scenarios", s, f"unknown scenario; known: {', '.join(SCENARIOS)}")
         if not sc:
             raise InputError("--scenarios", self.scenarios, "give at least one scenario")
+        if self.fleet:
+            if self.fleet not in FLEETS:
+                raise InputError("--fleet", self.fleet, f"unknown fleet family; known: {', '.join(FLEETS)}")
+            for s in sc:  # a family that does not fit a scenario's sizes fails here, not in a worker
+                try:
+                    generate_scenario(s, 0, fleet=self.fleet)
+                except InputError as e:
+                    raise InputError("--fleet", self.fleet, f"does not fit scenario {s}: {e.reason}") from None
         if self.scenario_weights:
             w = tuple(float(x) for x in self.scenario_weights.split(","))
             if len(w) != len(sc) or min(w) < 0 or sum(w) <= 0:
@@ -220,7 +230,7 @@ class WorkerPool:
                 parent, child = ctx.Pipe()
                 p = ctx.Process(target=worker_main, daemon=True,
                                 args=(child, model.to_dict(), list(cfg.scenario_list), list(cfg.weight_list),
-                                      cfg.seed * 1000 + k + 1, cfg.envs_per_worker, cfg.cct))
+                                      cfg.seed * 1000 + k + 1, cfg.envs_per_worker, cfg.cct, cfg.fleet or None))
                 p.start()
                 self.procs.append(p)
                 self.conns.append(parent)
@@ -231,7 +241,7 @@ class WorkerPool:
             if teacher not in self.local:
                 self.local[teacher] = RolloutWorker(self.model, self.cfg.scenario_list, self.cfg.weight_list,
                                                     self.cfg.seed * 1000 + 7 * len(self.local), self.cfg.envs_per_worker,
-                                                    self.cfg.cct, teacher)
+                                                    self.cfg.cct, teacher, self.cfg.fleet or None)
             w = self.local[teacher]
             w.set_weights(weights)
             return w.collect(min_decisions, penalty, teacher_p=teacher_p)
@@ -250,7 +260,8 @@ class WorkerPool:
         w = self.local.get("eval")
         if w is None:
             w = self.local["eval"] = RolloutWorker(self.model, self.cfg.scenario_list, self.cfg.weight_list, 0,
-                                                   self.cfg.envs_per_worker, self.cfg.cct)
+                                                   self.cfg.envs_per_worker, self.cfg.cct,
+                                                   fleet=self.cfg.fleet or None)
         w.set_weights(weights)
         return w.collect(0, 0.0, greedy=True, episodes=episodes)
 
@@ -523,11 +534,11 @@ def validation_episodes(cfg: TrainConfig) -> list[tuple[str, int]]:
 
 def greedy_baseline(cfg: TrainConfig) -> dict[str, float]:
     """Mean makespan of the greedy planner on the validation episodes (the bar to beat)."""
-    from ..core.generator import generate_scenario
     from ..planners import get_planner, run_episode
     out: dict[str, list[float]] = {}
+    family = {"fleet": cfg.fleet} if cfg.fleet else {}
     for sc, seed in validation_episodes(cfg):
-        sch = run_episode(generate_scenario(sc, seed), get_planner("greedy"), seed=seed)
+        sch = run_episode(generate_scenario(sc, seed, **family), get_planner("greedy"), seed=seed)
         out.setdefault(sc, []).append(sch.metrics["makespan"])
     return {f"charts/greedy_baseline_{sc}": float(np.mean(v)) for sc, v in out.items()}
 

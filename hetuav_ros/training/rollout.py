@@ -3,7 +3,9 @@
 A ``RolloutWorker`` runs ``envs`` episodes of the PettingZoo env (``training/env.py``) in
 lockstep and batches the forward pass over the UAVs deciding in them (one row each) on
 the numpy twin of the network. Each episode picks a scenario from the mix and a
-training seed below ``TRAINING_SEED_LIMIT`` (never a test-set seed).
+training seed below ``TRAINING_SEED_LIMIT`` (never a test-set seed, SP's included); its
+instance is ``generate_scenario(scenario, seed)``, in the scenario's fleet family or in
+``fleet`` when one is given (``generator.FLEETS``).
 
 What is recorded, per episode and per UAV, at each of that UAV's decisions: the network
 input (``features.Frame``), the LSTM state (h, c) BEFORE the decision (so the learner can
@@ -83,9 +85,11 @@ class _Slot:
 
 class RolloutWorker:
     def __init__(self, model: ModelConfig, scenarios: list[str], weights: list[float], seed: int,
-                 envs: int = 8, cct: bool = True, teacher: str | None = None):
+                 envs: int = 8, cct: bool = True, teacher: str | None = None, fleet: str | None = None):
         self.model = model
         self.scenarios = list(scenarios)
+        self.fleet = fleet
+        """Fleet family of every instance (``generator.FLEETS``); None: each scenario's own."""
         w = np.asarray(weights, dtype=np.float64)
         self.weights = w / w.sum()
         self.rng = np.random.default_rng(seed)
@@ -108,7 +112,8 @@ class RolloutWorker:
         """The env of (slot, scenario), made once: an env has fixed sizes, slots run at once."""
         key = (slot, scenario)
         if key not in self._envs:
-            self._envs[key] = HetuavEnv(lambda s, sc=scenario: generate_scenario(sc, s),
+            family = {} if self.fleet is None else {"fleet": self.fleet}
+            self._envs[key] = HetuavEnv(lambda s, sc=scenario: generate_scenario(sc, s, **family),
                                         sim_config=self.sim_config, window=self.model.window,
                                         time_scale=self.model.time_scale)
         return self._envs[key]
@@ -227,7 +232,8 @@ def _logsumexp(x: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- worker processes
-def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct: bool) -> None:
+def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct: bool,
+                fleet: str | None = None) -> None:
     """Body of a rollout worker process: receive (command, payload), answer over ``conn``.
 
     Commands: ("collect", (weights, min_decisions, penalty, teacher, teacher_p)) -> list[Episode];
@@ -247,7 +253,8 @@ def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct
             return
         w, min_decisions, penalty, teacher, teacher_p = payload
         if teacher not in workers:
-            workers[teacher] = RolloutWorker(cfg, scenarios, weights, seed + 7 * len(workers), envs, cct, teacher)
+            workers[teacher] = RolloutWorker(cfg, scenarios, weights, seed + 7 * len(workers), envs, cct, teacher,
+                                             fleet)
         wk = workers[teacher]
         wk.set_weights(w)
         try:
