@@ -92,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DDS discovery: simple = every participant meets every other (default); server = a Fast "
                         "DDS discovery server for this mission on 127.0.0.1, every node its client (experimental: "
                         "faster at 50 UAVs, but one UAV was sometimes never discovered; docs/ROS.md)")
+    p.add_argument("--spawn", choices=("exec", "fork"), default="exec",
+                   help="how UAV processes start: exec = python -m each (default); fork = forked from the "
+                        "mission's fork server, which has numpy, rclpy and the planners imported already "
+                        "(each UAV still its own process and DDS participant; docs/ROS.md, Fast start)")
     p.add_argument("--zenoh-router", action="store_true",
                    help="start a Zenoh router (on tcp/127.0.0.1) and run every Zenoh node as its client")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
@@ -275,7 +279,7 @@ def main(argv=None) -> int:
                discovery_timeout=args.discovery_timeout, decision_timeout=answer_timeout,
                death_grace=args.death_grace, transport=args.transport,
                zenoh_router=args.zenoh_router, zenoh_connect=args.zenoh_connect, ros2_uavs=ros2_uavs,
-               dds_discovery=args.dds_discovery) as swarm:
+               dds_discovery=args.dds_discovery, spawn=args.spawn) as swarm:
         swarm.start()
         try:
             result = swarm.wait(args.timeout)
@@ -288,7 +292,7 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {why}; see {out / 'logs/world_sim.log'}", file=sys.stderr)
         return EXIT_DEPLOYMENT
     summary["kills"] = result.kills
-    summary["processes"] = {"started_s": round(result.started_s, 3), "uav_exit_codes": {
+    summary["processes"] = {"started_s": round(result.started_s, 3), "spawn": swarm.spawn, "uav_exit_codes": {
         f"uav_{u}": c for u, c in result.uav_exit_codes.items()}}
     summary["transport"] = {"kind": args.transport, "dds_discovery": swarm.discovery_server or "simple",
                             "zenoh_router": args.zenoh_router,

@@ -29,6 +29,12 @@ or SIGTERM) stops every process it started (SIGTERM, then SIGKILL), waits for th
 runs ``fastdds shm clean`` when DDS was used. Children also get SIGTERM if the launcher
 itself dies (Linux ``PR_SET_PDEATHSIG``).
 
+``spawn="fork"``: the UAV processes are forked from the mission's fork server
+(``ros/forkserver.py``: numpy, rclpy and the planners imported once) instead of exec'd; each
+is still its own process, node and DDS participant, with its real PID, its command line and
+its exit status. The server is one more helper (``fork_server``): its death ends the mission
+as the router's does.
+
 No rclpy or zenoh import here: the launcher is neither a DDS participant nor a Zenoh
 session. Parameters files are JSON (which ROS 2 reads as YAML), so no PyYAML is needed.
 """
@@ -55,10 +61,15 @@ from ..core.files import read_json
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX
+from .forkserver import ForkServer, preload_for
 
 TRANSPORTS = ("ros2", "zenoh", "mixed")
 DDS_DISCOVERY = ("server", "simple")
+SPAWN = ("exec", "fork")
+"""How UAV processes start: ``exec`` (``python -m ...`` each) or ``fork`` (from the mission's fork
+server, ``ros/forkserver.py``; the world and the helpers are exec'd either way)."""
 WORLD, ROUTER, BRIDGE, DISCOVERY = "world_sim", "zenoh_router", "bridge", "discovery_server"
+FORK_SERVER = "fork_server"
 """Process names besides ``uav_<id>`` (log files ``logs/<name>.log``)."""
 
 log = logging.getLogger("hetuav.launch")
@@ -175,7 +186,7 @@ def output_files(out_dir: str | os.PathLike, n: int) -> list[Path]:
     world's and its processes' logs), for the launcher's output checks (``atomic.check_output``)."""
     out = Path(out_dir)
     logs = out / "logs"
-    names = [WORLD, ROUTER, BRIDGE, DISCOVERY, *(f"uav_{u}" for u in range(n))]
+    names = [WORLD, ROUTER, BRIDGE, DISCOVERY, FORK_SERVER, *(f"uav_{u}" for u in range(n))]
     return ([out / "instance.json", out / "schedule.json", out / "metrics.json", logs / f"{WORLD}.stdout",
              logs / f"{WORLD}.params.json", logs / "uav.params.json"]
             + [logs / f"{name}.log" for name in names] + [logs / f"uav_{u}.stats.json" for u in range(n)])
@@ -192,9 +203,15 @@ class Swarm:
                  discovery_timeout: float = 120.0, decision_timeout: float = 10.0, death_grace: float | None = None,
                  python: str = sys.executable, echo_status: bool = False, transport: str = "ros2",
                  zenoh_router: bool = False, zenoh_connect: list[str] = (), ros2_uavs: list[int] | None = None,
-                 place: Callable[[str], Placement] | None = None, dds_discovery: str = "simple"):
+                 place: Callable[[str], Placement] | None = None, dds_discovery: str = "simple",
+                 spawn: str = "exec"):
         if transport not in TRANSPORTS:
             raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
+        if spawn not in SPAWN:
+            raise InputError("--spawn", spawn, f"expected one of {', '.join(SPAWN)}")
+        self.spawn = spawn
+        self.forks: ForkServer | None = None
+        """The fork server (``spawn="fork"``), once started; its process is ``helpers[FORK_SERVER]``."""
         check_options(seed=seed, time_scale=time_scale, domain_id=domain_id, discovery_timeout=discovery_timeout,
                       decision_timeout=decision_timeout, death_grace=death_grace)
         if dds_discovery not in DDS_DISCOVERY:
@@ -287,15 +304,19 @@ class Swarm:
         return ["-p", f"zenoh_mode:={mode}", "-p", f"zenoh_listen:={','.join(listen)}",
                 "-p", f"zenoh_connect:={','.join(connect)}"]
 
+    def _env(self, dds: bool) -> dict[str, str]:
+        if dds:
+            return dds_environment(self.domain_id, log_dir=self.logs / "ros", base=os.environ.copy(),
+                                   discovery_server=self.discovery_server)
+        return {**os.environ, "PYTHONUNBUFFERED": "1"}
+
     def _spawn(self, name: str, args: list[str], stdout=None, dds: bool = True) -> subprocess.Popen:
+        cmd = [*self.place(name).prefix, self.python, "-m", *args]
+        env = self._env(dds)
+        if self.forks is not None and name.startswith("uav_") and stdout is None and not self.place(name).prefix:
+            return self.forks.spawn(name, cmd, env, self.logs / f"{name}.log")  # a ForkedProcess, Popen-like
         err = open(self.logs / f"{name}.log", "wb")
         self._files.append(err)
-        cmd = [*self.place(name).prefix, self.python, "-m", *args]
-        if dds:
-            env = dds_environment(self.domain_id, log_dir=self.logs / "ros", base=os.environ.copy(),
-                                  discovery_server=self.discovery_server)
-        else:
-            env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         return subprocess.Popen(cmd, stdout=stdout if stdout is not None else err, stderr=err, stdin=subprocess.DEVNULL,
                                 env=env, start_new_session=True, preexec_fn=_pdeathsig)
 
@@ -379,6 +400,11 @@ class Swarm:
         if self.record:
             world_params["record"] = self.part("world")
         self._start_helpers()
+        if self.spawn == "fork":
+            # After the discovery server (its address is in the DDS environment), before the UAVs.
+            self.forks = ForkServer(self.python, self.logs, preload_for(self.transport), self._env(self.uses_dds()),
+                                    preexec_fn=_pdeathsig).start()
+            self.helpers[FORK_SERVER] = self.forks.process
         self.world = self._spawn_node(WORLD, "world", self._params_file(WORLD, world_params), [], subprocess.PIPE)
         common = self._params_file("uav", self.uav_params)
         for u in range(self.n):
@@ -476,7 +502,7 @@ class Swarm:
         p = self.uavs[u]
         if p.poll() is not None:
             return
-        os.kill(p.pid, signal.SIGKILL)
+        p.send_signal(signal.SIGKILL)  # a forked UAV's by its pidfd
         self.kill_log.append({"uav": u, "planned_t": planned, "t": t_now, "wall": time.time()})
         log.info("SIGKILL uav_%d (pid %d) at t=%.3f", u, p.pid, t_now)
 
@@ -489,20 +515,16 @@ class Swarm:
         procs = [p for p in [self.world, *self.uavs.values(), *self.helpers.values()] if p is not None]
         for p in procs:
             if p.poll() is None:
-                try:
-                    os.kill(p.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
+                p.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + 3.0
         for p in procs:
             try:
                 p.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                try:
-                    os.kill(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
+                p.kill()
                 p.wait()
+        if self.forks is not None:
+            self.forks.close()  # reaps what a dead server left (the launcher is their subreaper)
         for p in [self.world, *self.helpers.values()]:
             if p is not None and p.stdout is not None:
                 p.stdout.close()
