@@ -22,7 +22,8 @@ DEFAULT_ETA = 10.0
 """eta of Equation 4: the wastage w_i charged for a task that was not done."""
 
 METRICS: list[tuple[str, str]] = [
-    ("success_rate", "tasks done / p (a task is done when it has a completing, non-interrupted run)"),
+    ("success_rate", "tasks done / p (a task is done when it has a completing, non-interrupted run; p counts "
+                     "the instance's tasks and those requested at run time, cancelled ones left out; 1 when p = 0)"),
     ("tasks_done", "number of tasks with a completing run"),
     ("tasks_failed", "p - tasks_done: tasks not done when the episode ended (status failed or open)"),
     ("makespan", "Equation 1: time the last non-failed UAV is back at its base for good; t_limit on timeout or deadlock"),
@@ -53,7 +54,11 @@ def compute_metrics(instance: Instance, schedule: Schedule, eta: float | None = 
     if eta is None:
         eta = DEFAULT_ETA
     eta = float(eta)
-    n, p = instance.n, instance.p
+    if instance.p < len(schedule.tasks):
+        instance = schedule.instance_with_requests(instance)  # the tasks requested at run time too
+    n = instance.n
+    cancelled = {j for j, rec in enumerate(schedule.tasks) if rec.status == "cancelled"}
+    p = instance.p - len(cancelled)
     outcome = schedule.outcome
     timeout = bool(outcome.get("timeout", False))
     deadlock = bool(outcome.get("deadlock", False))
@@ -72,7 +77,9 @@ def compute_metrics(instance: Instance, schedule: Schedule, eta: float | None = 
 
     done = 0
     wastage = []  # w_i of Equation 4, one per task
-    for j in range(p):
+    for j in range(instance.p):
+        if j in cancelled:
+            continue  # withdrawn by its requester: not part of the mission
         rec = schedule.tasks[j] if j < len(schedule.tasks) else None
         run = rec.done_run if rec is not None else None
         if run is None:
@@ -85,7 +92,7 @@ def compute_metrics(instance: Instance, schedule: Schedule, eta: float | None = 
             wastage.append(float(np.abs(v_c - r).sum()) / float(r.sum()))
         else:
             wastage.append(eta)
-    ability_wastage = float(np.mean(wastage))
+    ability_wastage = float(np.mean(wastage)) if wastage else 0.0
 
     if timeout or deadlock:
         t_limit = schedule.sim.get("t_limit")
@@ -94,7 +101,7 @@ def compute_metrics(instance: Instance, schedule: Schedule, eta: float | None = 
         makespan = _makespan(schedule)
 
     return {
-        "success_rate": done / p,
+        "success_rate": done / p if p else 1.0,
         "tasks_done": done,
         "tasks_failed": p - done,
         "makespan": makespan,

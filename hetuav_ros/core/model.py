@@ -165,6 +165,16 @@ class Instance:
         """(p,) float: nominal durations."""
         return _ro(np.array([t.duration for t in self.tasks], dtype=np.float64))
 
+    def with_tasks(self, tasks: Sequence[Task]) -> "Instance":
+        """This instance with ``tasks`` appended (ids p, p+1, ...): the task set of a mission
+        that grows at run time (``Simulator.add_task``). Checked like any instance."""
+        return dataclasses.replace(self, tasks=self.tasks + tuple(tasks), meta=dict(self.meta))
+
+    def extends(self, other: "Instance") -> bool:
+        """Whether this instance is ``other`` with zero or more tasks appended."""
+        return (self.uav_types == other.uav_types and self.t_limit == other.t_limit
+                and self.tasks[:other.p] == other.tasks and self.p >= other.p)
+
     def uav_label(self, u: int) -> str:
         """Human and ROS name of UAV u: ``uav_<u>``."""
         return f"uav_{u}"

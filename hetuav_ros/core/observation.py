@@ -43,8 +43,9 @@ Task row columns (``TASK_COLUMNS``; p rows, one per task, after the base row 0):
 
     Row 0 (the observer's own base, the target of action 0): req, rem, t_exec, done = 0;
     only ``dx..`` (base minus own position) and ``t_flight`` (to the base) are set.
-    Hidden tasks (``HIDDEN``, not appeared yet) and tasks failed as uncoverable
-    (``TASK_FAILED``, out of the mission) are all-zero rows with ``task_visible`` False.
+    Hidden tasks (``HIDDEN``, not appeared yet), tasks failed as uncoverable
+    (``TASK_FAILED``) and cancelled ones (``CANCELLED``), both out of the mission, are
+    all-zero rows with ``task_visible`` False.
 
 UAV row columns (``UAV_COLUMNS``; n rows, UAV j in row j):
 
@@ -94,8 +95,8 @@ from .view import DONE, EXECUTING, FAILED, OPEN, RUNNING, UavView
 DEFAULT_WINDOW = 6
 """L of section 4.1.1 (and 5.2.2)."""
 
-# Lookup tables indexed by task status (HIDDEN, OPEN, RUNNING, DONE, TASK_FAILED).
-_TASK_VISIBLE = np.array([False, True, True, True, False])
+# Lookup tables indexed by task status (HIDDEN, OPEN, RUNNING, DONE, TASK_FAILED, CANCELLED).
+_TASK_VISIBLE = np.array([False, True, True, True, False, False])
 
 
 @dataclass(frozen=True)
@@ -193,9 +194,14 @@ class ObservationBuilder:
         if not isinstance(time_scale, (int, float)) or isinstance(time_scale, bool) or not np.isfinite(time_scale) \
                 or time_scale <= 0:
             raise InputError("time_scale", time_scale, "must be a finite number > 0")
-        self.instance = instance
         self.window = int(window)
         self.time_scale = float(time_scale)
+        self._set_instance(instance)
+        self.reset()
+
+    def _set_instance(self, instance: Instance) -> None:
+        """The layout and the static data of ``instance``."""
+        self.instance = instance
         self.spec = feature_spec(instance)
         s = self.spec
         d, dim = s.d, s.dim
@@ -223,7 +229,26 @@ class ObservationBuilder:
         # The four flag arrays of a window live in one bool buffer (one shift per build).
         r = s.task_rows
         self._flag_offsets = (0, r, 2 * r, 2 * r + s.uav_rows, 2 * r + s.uav_rows + 1)
-        self.reset()
+
+    def grow(self, instance: Instance) -> None:
+        """Tasks were requested at run time: ``instance`` is this builder's with tasks appended
+        (``Instance.extends``). The history is kept; in the frames built before, the new
+        tasks' rows are all zero, not visible and masked, as a task not yet appeared."""
+        if not instance.extends(self.instance):
+            raise InputError("view.instance", instance.name, "not the builder's instance with tasks appended; "
+                                                             "make a new ObservationBuilder")
+        old, old_flags, r0 = self._last, self._flags, self.spec.task_rows
+        o0 = self._flag_offsets
+        self._set_instance(instance)
+        obs, flags = self._empty()
+        o, n = self._flag_offsets, self.spec.uav_rows
+        obs.tasks[:, :r0] = old.tasks
+        obs.uavs[...] = old.uavs
+        flags[:, o[0]:o[0] + r0] = old_flags[:, o0[0]:o0[1]]
+        flags[:, o[1]:o[1] + r0] = old_flags[:, o0[1]:o0[2]]
+        flags[:, o[2]:o[2] + n] = old_flags[:, o0[2]:o0[3]]
+        flags[:, o[3]] = old_flags[:, o0[3]]
+        self._last, self._flags = obs, flags
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -261,7 +286,10 @@ class ObservationBuilder:
     def build(self, view: UavView) -> Observation:
         """Append the frame of ``view`` (one decision of this builder's UAV); return the window."""
         if view.instance is not self.instance:
-            self._check_instance(view.instance)
+            if view.instance.p > self.spec.p:
+                self.grow(view.instance)
+            else:
+                self._check_instance(view.instance)
         u = int(view.uav)
         if self.uav is None:
             if not 0 <= u < self.spec.n:

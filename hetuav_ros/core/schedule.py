@@ -33,11 +33,12 @@ from typing import Any
 from .atomic import write_text_atomic
 from .errors import ScheduleError
 from .files import read_json
+from .model import Instance, Task
 
 SCHEDULE_FORMAT = "hetuav.schedule"
 SCHEDULE_VERSION = 1
 SEGMENT_KINDS = ("fly", "wait", "execute", "base", "failed")
-TASK_STATUSES = ("done", "failed", "open")
+TASK_STATUSES = ("done", "failed", "open", "cancelled")
 
 
 @dataclass
@@ -63,7 +64,7 @@ class TaskRun:
 @dataclass
 class TaskRecord:
     id: int
-    status: str  # done | failed | open
+    status: str  # done | failed | open | cancelled
     appear: float = 0.0
     runs: list[TaskRun] = field(default_factory=list)
 
@@ -112,10 +113,24 @@ class Schedule:
     validator can re-derive the draws from the seed: ``failures``, [{"uav": u, "t": t}] (a
     launcher's kill, a failure given to the simulator), each the UAV's failure time when it
     is earlier than its drawn one (``perturbation.failure_time[u]`` = the earlier of the two)."""
+    requested: list[dict[str, Any]] = field(default_factory=list)
+    """Tasks requested at run time, in the order applied (``simulator.TaskRequest.to_dict``:
+    task id, request id, time applied, position, requirement, nominal duration, cancelled
+    time or None). Their task ids follow the instance's; the validator appends them to it
+    (``instance_with_requests``). Written only when there are some."""
+
+    def instance_with_requests(self, instance: Instance) -> Instance:
+        """``instance`` with the requested tasks appended (the task table the mission ran on)."""
+        if not self.requested:
+            return instance
+        return instance.with_tasks([Task(tuple(r["position"]), tuple(r["requirement"]), float(r["duration"]))
+                                    for r in self.requested])
 
     # ---- serialisation ----------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        if not d["requested"]:
+            del d["requested"]
         return {"format": SCHEDULE_FORMAT, "version": SCHEDULE_VERSION, **_clean(d)}
 
     @classmethod
@@ -146,6 +161,7 @@ class Schedule:
                 planner=d["planner"], sim=d["sim"], perturbation=d["perturbation"],
                 uavs=uavs, tasks=tasks, events=events, outcome=d["outcome"],
                 metrics=d.get("metrics", {}), injected=d.get("injected", {"failures": []}),
+                requested=list(d.get("requested", [])),
             )
         except KeyError as e:
             raise ScheduleError(str(e.args[0]), None, "required field missing", source) from None

@@ -35,14 +35,21 @@ them are named in brackets):
   a running task whose survivors no longer cover it is interrupted and re-opens. Open tasks
   the surviving fleet cannot cover are failed at once; their pre-locks are released.
 - The episode ends when nothing can happen any more: success when every task is done (or
-  failed as uncoverable) and every surviving UAV is back at base; a deadlock when UAVs wait
-  with no countdown and nothing else pending (CCT off, or an offline plan's cycle); a
-  timeout at t_limit.
+  failed as uncoverable, or cancelled) and every surviving UAV is back at base; a deadlock
+  when UAVs wait with no countdown and nothing else pending (CCT off, or an offline plan's
+  cycle); a timeout at t_limit.
+- Tasks requested at run time (``add_task``) join the task table with the next id and
+  appear at their request time through the same appearance event as the perturbation's
+  dynamic tasks: from then on the two are one kind of task. A request after the end
+  re-opens the mission (a new busy period, ``busy_periods``). A task not yet started can
+  be cancelled (``cancel_task``): its pre-locks are released, as for a task failed as
+  uncoverable.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import heapq
 import math
 from dataclasses import dataclass
@@ -52,11 +59,11 @@ import numpy as np
 
 from .config import Perturbation, SimConfig
 from .errors import InputError
-from .model import Instance
+from .model import Instance, Task
 from .rules import EXPIRED, cct_countdown, countdown_status, legal_actions, remaining_requirement, travel_time
 from .schedule import Event, Schedule, Segment, TaskRecord, TaskRun, UavTimeline
-from .view import (AT_BASE, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN, RUNNING,
-                   TASK_FAILED, WAITING, UavView)
+from .view import (AT_BASE, CANCELLED, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN, RUNNING,
+                   TASK_FAILED, TASK_STATE_NAMES, WAITING, UavView)
 
 # Event kinds, in the order events of one instant are processed.
 _APPEAR, _TASK_DONE, _ARRIVE, _READY, _EXPIRE, _FAIL = 0, 1, 2, 3, 4, 5
@@ -119,6 +126,42 @@ def draw_perturbation(instance: Instance, pert: Perturbation, seed: int) -> Pert
     return PerturbationDraw(instance.uav_speed * fs, instance.task_dur * fd, np.where(fails, times, _INF), appear)
 
 
+def requested_duration(nominal: float, pert: Perturbation, seed: int, task: int) -> float:
+    """The actual duration of task ``task`` requested at run time (``Simulator.add_task``):
+    its nominal duration times a factor drawn like the instance's tasks' (``draw_perturbation``)
+    from a stream of its own per task id, so the draws of the instance are unchanged."""
+    v = pert.param_variation
+    if v <= 0:
+        return float(nominal)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 4, int(task)]))
+    return float(nominal) * max(float(rng.uniform(1 - v, 1 + v)), pert.min_factor)
+
+
+@dataclass(frozen=True)
+class TaskRequest:
+    """A task requested at run time, as the schedule records it (``Schedule.requested``)."""
+
+    task: int
+    """The id it got (the instance's tasks are 0..p-1; requested ones follow)."""
+    request: str
+    """The requester's id of the request."""
+    t: float
+    """Simulation time at which the world applied it: the task appears then."""
+    position: tuple[float, ...]
+    requirement: tuple[int, ...]
+    duration: float
+    """Nominal duration."""
+    cancelled: float | None = None
+    """Simulation time it was cancelled at, if it was."""
+
+    def spec(self) -> Task:
+        return Task(tuple(self.position), tuple(self.requirement), float(self.duration))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"task": self.task, "request": self.request, "t": self.t, "position": list(self.position),
+                "requirement": list(self.requirement), "duration": self.duration, "cancelled": self.cancelled}
+
+
 class Simulator:
     def __init__(self, instance: Instance, config: SimConfig | None = None,
                  perturbation: Perturbation | None = None, seed: int = 0,
@@ -128,6 +171,8 @@ class Simulator:
         ``start``: simulate the residual mission from a mid-mission state instead of t = 0.
         ``view``: the model of the world that view implies (``from_view``)."""
         self.inst = instance
+        self.base_inst = instance
+        """The instance the mission started with; ``inst`` grows with requested tasks."""
         self._start_state = start
         self._from_view = view
         self._explicit_failures = dict(failures or {})
@@ -173,6 +218,10 @@ class Simulator:
         self.task_epoch = np.zeros(p, dtype=np.int64)
         self.task_starts = np.zeros(p, dtype=np.int64)  # start count of each task (rules: stamps)
         self.gather_sum, self.gather_count = 0.0, 0
+        self.requests: list[TaskRequest] = []
+        self.busy_periods: list[list[float]] = [[0.0, _INF]]
+        """[start, end] of each busy period: from the first task of an idle fleet (t = 0, or a
+        request after the end) to the end of the mission it started."""
         # Records
         self.segments: list[list[Segment]] = [[] for _ in range(n)]
         self.runs: list[list[TaskRun]] = [[] for _ in range(p)]
@@ -193,7 +242,7 @@ class Simulator:
         self._open_kind: list[str | None] = [None] * n   # kind of each UAV's open segment
         self._open_target = [NO_TARGET] * n
         for j in np.flatnonzero(self.appear_time > 0):
-            self._push(self.appear_time[j], _APPEAR, int(j), 0)
+            self._announce(int(j))
         for u in range(n):
             if math.isfinite(self.failure_time[u]):
                 self._push(self.failure_time[u], _FAIL, u, 0)
@@ -417,6 +466,65 @@ class Simulator:
         self._free(freed)
         self._advance()
 
+    def add_task(self, task: Task, t: float | None = None, request: str = "") -> int:
+        """A task requested at run time: it joins the task table with the next id and appears
+        at simulation time ``t`` (default now; not in the past) through the appearance event
+        of the perturbation's dynamic tasks (``_announce``). After the end, the mission
+        re-opens at ``t`` (a new busy period). Returns the task's id. The instance's own
+        rules apply (``Instance.with_tasks``: a task the whole fleet cannot cover is refused
+        with ``InstanceError``); one the surviving fleet cannot cover fails when it appears.
+        Its actual duration is ``requested_duration``'s."""
+        t = self.t if t is None else float(t)
+        if not math.isfinite(t) or t < self.t:
+            raise InputError("t", t, f"a task is requested now or later (now t={self.t})")
+        if t > self.t_limit:
+            raise InputError("t", t, f"after the mission's time limit {self.t_limit:g}")
+        if self.done and (self.timeout or self.deadlock or self._start_state is not None):
+            raise InputError("t", t, "the mission ended in a timeout or a deadlock, or simulates a residual "
+                                     "problem: it takes no new task")
+        inst = self.inst.with_tasks([task])
+        j = self.inst.p
+        self.inst = inst
+        dur = requested_duration(inst.task_dur[j], self.pert, self.seed, j)
+        self.duration = np.append(self.duration, dur)
+        self.appear_time = np.append(self.appear_time, max(t, 1e-9))
+        self.task_status = np.append(self.task_status, HIDDEN)
+        self.supply = np.vstack([self.supply, np.zeros((1, inst.d), dtype=np.int64)])
+        self.present.append(set())
+        for name in ("first_arrival", "run_start", "run_end"):
+            setattr(self, name, np.append(getattr(self, name), _INF))
+        self.task_epoch = np.append(self.task_epoch, 0)
+        self.task_starts = np.append(self.task_starts, 0)
+        self.coalition.append([])
+        self.runs.append([])
+        self.requests.append(TaskRequest(j, str(request), t, tuple(task.position), tuple(task.requirement),
+                                         float(task.duration)))
+        if self.done:
+            self._reopen(t)
+        self._announce(j)
+        if not self._pending:
+            self._advance()
+        return j
+
+    def cancel_task(self, j: int) -> None:
+        """Withdraw task ``j`` before it starts (open, or not appeared yet): it leaves the
+        mission as ``CANCELLED``; the UAVs pre-locked on it are released (no rollback) and
+        decide again. Raises ``InputError`` naming why when it cannot be cancelled."""
+        if not isinstance(j, (int, np.integer)) or isinstance(j, bool) or not 0 <= j < self.inst.p:
+            raise InputError("task", j, f"task ids are integers in [0, {self.inst.p})")
+        st = int(self.task_status[j])
+        if st not in (OPEN, HIDDEN):
+            raise InputError("task", j, f"is {TASK_STATE_NAMES[st]}: only a task not started can be cancelled")
+        freed: list[int] = []
+        self._drop_task(int(j), CANCELLED, "cancel", freed)
+        for k, r in enumerate(self.requests):
+            if r.task == j:
+                self.requests[k] = dataclasses.replace(r, cancelled=float(self.t))
+        self._start_ready(freed)
+        self._free(freed)
+        if not self._pending:
+            self._advance()
+
     def take_rollbacks(self) -> np.ndarray:
         """(n,) rollbacks per UAV since the last call (for per-step CCT penalties)."""
         out = self.rollbacks - self._last_rollbacks
@@ -507,6 +615,8 @@ class Simulator:
             return ep == self.task_epoch[who] and self.task_status[who] == RUNNING
         if kind == _FAIL:
             return self.state[who] != FAILED
+        if kind == _APPEAR:
+            return self.task_status[who] == HIDDEN  # not cancelled (or failed) before it appeared
         return True
 
     def _anything_can_happen(self) -> bool:
@@ -707,15 +817,44 @@ class Simulator:
         cand = np.flatnonzero((self.task_status == OPEN) | (self.task_status == HIDDEN))
         for j in cand:
             if np.any(self.inst.task_req[j] > fleet):
-                if self.task_status[j] == OPEN:
-                    for u in np.flatnonzero(self.prelock == j):
-                        u = int(u)
-                        self._release(u)
-                        self._stop_here(u)
-                        self.events.append(Event(self.t, "abandon", u, int(j)))
-                        freed.append(u)
-                self.task_status[j] = TASK_FAILED
-                self.events.append(Event(self.t, "task_failed", None, int(j)))
+                self._drop_task(int(j), TASK_FAILED, "task_failed", freed)
+
+    def _drop_task(self, j: int, status: int, event: str, freed: list[int]) -> None:
+        """Task j leaves the mission before it started (uncoverable, cancelled): the UAVs
+        pre-locked on it are released and free where they are."""
+        if self.task_status[j] == OPEN:
+            for u in np.flatnonzero(self.prelock == j):
+                u = int(u)
+                self._release(u)
+                self._stop_here(u)
+                self.events.append(Event(self.t, "abandon", u, j))
+                freed.append(u)
+        self.task_status[j] = status
+        self.events.append(Event(self.t, event, None, j))
+
+    def _announce(self, j: int) -> None:
+        """Task j, hidden, appears at ``appear_time[j]`` (a dynamic task of the perturbation,
+        or one requested at run time: the one path of both)."""
+        self._push(self.appear_time[j], _APPEAR, j, 0)
+
+    def _reopen(self, t: float) -> None:
+        """The mission was over; a request at ``t`` starts a new busy period. Each UAV's stay
+        at base goes on (its closed last ``base`` segment is re-opened) until it leaves."""
+        self.done = False
+        self.deadlock = False
+        self.end_time = None
+        self.busy_periods.append([t, _INF])
+        for u in range(self.inst.n):
+            if self.state[u] == FAILED:
+                continue
+            segs = self.segments[u]
+            base = self.inst.uav_base[u]
+            if segs and segs[-1].kind == "base":
+                start = segs.pop().start
+            else:
+                start = self.t
+            self._begin(u, AT_BASE, "base", base, NO_TARGET)
+            self.t0[u] = start
 
     # ------------------------------------------------------------------ segments
     def _here(self, u: int) -> np.ndarray:
@@ -777,6 +916,7 @@ class Simulator:
             self._close(u, self._here(u))
         self._pending = []
         self.end_time = t
+        self.busy_periods[-1][1] = t
         self.done = True
 
     # ------------------------------------------------------------------ output
@@ -801,7 +941,7 @@ class Simulator:
         tasks = []
         for j in range(inst.p):
             st = self.task_status[j]
-            status = "done" if st == DONE else ("failed" if st == TASK_FAILED else "open")
+            status = {DONE: "done", TASK_FAILED: "failed", CANCELLED: "cancelled"}.get(int(st), "open")
             if st == RUNNING:  # cut by a timeout
                 self.runs[j].append(TaskRun(float(self.run_start[j]), float(self.t), list(self.coalition[j]), True))
             tasks.append(TaskRecord(j, status, float(self.appear_time[j]), list(self.runs[j])))
@@ -812,13 +952,15 @@ class Simulator:
         sim = self.cfg.to_dict()
         sim["t_limit"] = self.t_limit
         sched = Schedule(
-            instance_name=inst.name, instance_digest=instance_digest(inst),
+            instance_name=inst.name, instance_digest=instance_digest(self.base_inst),
             planner=dict(planner or {}), sim=sim, perturbation=pert, uavs=uavs, tasks=tasks,
             events=list(self.events),
             outcome={"end_time": float(self.end_time), "timeout": self.timeout, "deadlock": self.deadlock,
-                     "decisions": int(self.decisions), "rollbacks": int(self.rollbacks.sum())},
+                     "decisions": int(self.decisions), "rollbacks": int(self.rollbacks.sum()),
+                     **({"busy_periods": [[float(a), float(b)] for a, b in self.busy_periods]} if self.requests else {})},
             injected={"failures": [{"uav": u, "t": float(self.failure_time[u])} for u in range(inst.n)
                                    if self.failure_time[u] < self.drawn_failure_time[u]]},
+            requested=[r.to_dict() for r in self.requests],
         )
         sched.metrics = compute_metrics(inst, sched, eta=self.cfg.eta)
         return sched

@@ -54,12 +54,13 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import HetuavError
+from .instance_io import instance_digest
 from .config import Perturbation, SimConfig
 from .metrics import METRIC_KEYS, compute_metrics
 from .model import Instance
 from .rules import cct_countdown
 from .schedule import SEGMENT_KINDS, TASK_STATUSES, Schedule, Segment
-from .simulator import draw_perturbation
+from .simulator import draw_perturbation, requested_duration
 
 MAX_LISTED = 10
 """How many problems ``ScheduleInvalid`` spells out in its message."""
@@ -112,10 +113,11 @@ def _finite(x: Any) -> bool:
 
 class _Validator:
     def __init__(self, instance: Instance, schedule: Schedule, tol: float):
-        self.inst = instance
+        self.base_inst = instance
         self.s = schedule
-        self.tol = tol
         self.problems: list[str] = []
+        self.inst = self.requested_instance(instance)
+        self.tol = tol
         # Executes seen on timelines: (uav, segment index, segment); matched against runs.
         self.executes: list[tuple[int, int, Segment]] = []
         self.claimed: set[tuple[int, int]] = set()
@@ -156,12 +158,27 @@ class _Validator:
             self.check_metrics()
         return self.problems
 
-    def check_identity(self) -> None:
+    def requested_instance(self, instance: Instance) -> Instance:
+        """The task table the mission ran on: ``instance`` and the requested tasks, in order
+        (``Schedule.requested``); the instance alone when they are unreadable (reported)."""
+        req = self.s.requested if isinstance(self.s.requested, list) else None
+        if req is None:
+            self.bad(f"requested = {self.s.requested!r} is not a list")
+            return instance
+        for k, r in enumerate(req):
+            if not isinstance(r, dict) or r.get("task") != instance.p + k:
+                got = r.get("task") if isinstance(r, dict) else r
+                self.bad(f"requested[{k}]: task {got!r}, expected {instance.p + k} (requested tasks follow the "
+                         f"instance's, in order)")
+                return instance
         try:
-            from .instance_io import instance_digest  # written separately; optional here
-        except ImportError:
-            return
-        want = instance_digest(self.inst)
+            return self.s.instance_with_requests(instance)
+        except (HetuavError, KeyError, TypeError, ValueError) as e:
+            self.bad(f"requested: not tasks of this instance ({e})")
+            return instance
+
+    def check_identity(self) -> None:
+        want = instance_digest(self.base_inst)
         if self.s.instance_digest != want:
             self.bad(f"instance_digest {self.s.instance_digest!r} is not the instance's {want!r}")
 
@@ -293,13 +310,31 @@ class _Validator:
                 src = f"injected {_fmt(self.injected[u])}" if u in self.injected else "none injected"
                 self.bad(f"uav_{u}: perturbation.failure_time {_fmt(got)} but {why} "
                          f"{'never' if math.isinf(drawn.failure_time[u]) else _fmt(float(drawn.failure_time[u]))} ({src})")
-        for j in range(self.inst.p):
+        p0 = self.base_inst.p
+        for j in range(p0):
             if not self.close(self.duration[j], float(drawn.duration[j])):
                 self.bad(f"task {j}: perturbation.task_duration {_fmt(self.duration[j])} but {why} "
                          f"{_fmt(float(drawn.duration[j]))}")
             if not self.close(self.appear[j], float(drawn.appear_time[j])):
                 self.bad(f"task {j}: perturbation.appear_time {_fmt(self.appear[j])} but {why} "
                          f"{_fmt(float(drawn.appear_time[j]))}")
+        levels_p = Perturbation(**levels)
+        for k, r in enumerate(self.s.requested if self.inst.p > p0 else []):
+            j = p0 + k
+            want = requested_duration(float(self.inst.task_dur[j]), levels_p, int(seed), j)
+            if not self.close(self.duration[j], want):
+                self.bad(f"task {j}: perturbation.task_duration {_fmt(self.duration[j])} but {why} {_fmt(want)} "
+                         f"(requested)")
+            t = r.get("t")
+            if not _finite(t) or not self.close(self.appear[j], max(float(t), 1e-9)):
+                self.bad(f"task {j}: perturbation.appear_time {_fmt(self.appear[j])} but it was requested at "
+                         f"{_fmt(t)}")
+            c = r.get("cancelled")
+            status = self.s.tasks[j].status if j < len(self.s.tasks) else None
+            if (c is None) != (status != "cancelled"):
+                self.bad(f"task {j}: requested[{k}].cancelled = {_fmt(c)} but its status is {status!r}")
+            elif c is not None and (not _finite(c) or c < 0):
+                self.bad(f"task {j}: requested[{k}].cancelled = {_fmt(c)}: not a time >= 0")
 
     def read_outcome(self) -> None:
         out = self.s.outcome if isinstance(self.s.outcome, dict) else {}

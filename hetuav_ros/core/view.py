@@ -14,8 +14,8 @@ import numpy as np
 
 from .model import Instance
 from .rules import contributes, flight_times, legal_actions, remaining_requirement  # noqa: F401 (re-exported)
-from .states import (AT_BASE, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN,  # noqa: F401 (re-exported)
-                     RUNNING, TASK_FAILED, TASK_STATE_NAMES, UAV_STATE_NAMES, WAITING)
+from .states import (AT_BASE, CANCELLED, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET,  # noqa: F401 (re-exported)
+                     OPEN, OUT_OF_MISSION, RUNNING, TASK_FAILED, TASK_STATE_NAMES, UAV_STATE_NAMES, WAITING)
 
 
 @dataclass
@@ -47,7 +47,8 @@ class UavView:
     uav_waiting: np.ndarray
     """(n,) float: time waited so far at its task (0 unless waiting)."""
     task_status: np.ndarray
-    """(p,) int: HIDDEN, OPEN, RUNNING, DONE or TASK_FAILED."""
+    """(p,) int: HIDDEN, OPEN, RUNNING, DONE, TASK_FAILED or CANCELLED. ``p`` is the task
+    count of ``instance``, which grows when tasks are requested at run time."""
     task_remaining: np.ndarray
     """(p, d) int: an open task's requirement minus the skills of the UAVs pre-locked on it,
     floored at 0; 0 for tasks that are not open."""

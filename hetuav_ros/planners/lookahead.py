@@ -58,7 +58,7 @@ from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import Simulator
-from ..core.view import DONE, TASK_FAILED, UavView
+from ..core.view import CANCELLED, DONE, TASK_FAILED, UavView
 from .base import OnlinePlanner, register
 from .policy import PolicyPlanner
 from .simple import EarliestStartPlanner, GreedyPlanner
@@ -186,7 +186,8 @@ class LookaheadPlanner(OnlinePlanner):
             if sim.t > bound + 1e-6:
                 return math.inf, math.inf
             sim.act(actor.decide(sim.view()))
-        undone = int(np.sum((sim.task_status != DONE) & (sim.task_status != TASK_FAILED)))
+        st = sim.task_status
+        undone = int(np.sum((st != DONE) & (st != TASK_FAILED) & (st != CANCELLED)))
         cost = float(sim.end_time) + sim.t_limit * undone
         finish = sum(r[-1].end for r in sim.runs if r)
         # rounded: float noise in the last digits must not decide between equal schedules

@@ -124,8 +124,11 @@ class PolicyPlanner(OnlinePlanner):
     def _step(self, view: UavView) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One decision's forward pass for UAV ``view.uav``: advances its window and LSTM state;
         returns (logits (p+1,), h1 (1, d), c1 (1, d))."""
-        if view.instance is not self.instance:  # decide() without reset(): a new episode
-            self.reset(view.instance, 0)
+        if view.instance is not self.instance:
+            if self.instance is not None and view.instance.p > self.instance.p and view.instance.extends(self.instance):
+                self.instance = view.instance  # tasks requested at run time: the builders grow at build()
+            else:  # decide() without reset(): a new episode
+                self.reset(view.instance, 0)
         u = int(view.uav)
         obs = self.builders[u].build(view)
         frame = self.cfg.frame(obs, u, self.instance)
