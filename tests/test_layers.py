@@ -34,6 +34,7 @@ LAYERS = {
     "hetuav_ros.ros.uav_agent": 3,
     "hetuav_ros.ros.world_agent": 3,
     "hetuav_ros.ros.world_discovery": 3,
+    "hetuav_ros.ros.world_service": 3,
     # 4: the nodes (ROS 2, Zenoh, the bridge's process), the roles, the launcher
     "hetuav_ros.ros": 4,
     "hetuav_ros.ros.forkserver": 4,  # the launcher's fork server: on the core's errors only

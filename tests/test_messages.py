@@ -10,8 +10,9 @@ import jsonschema
 import msgspec
 import pytest
 
-from hetuav_ros.ros.messages import (BROADCAST_SCHEMA, REJECT_REASONS, WORLD_SCHEMA, Codec, Decider, MessageRejected,
-                                      MessageStats, Rejection, UavBroadcast, WorldState)
+from hetuav_ros.ros.messages import (BROADCAST_SCHEMA, MAX_MESSAGE_BYTES, REJECT_REASONS, WORLD_SCHEMA, Codec, Decider, MessageRejected,
+                                      FleetStatus, MessageStats, Rejection, TaskRequest, TaskState,
+                                      UavBroadcast, WorldState)
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "msg_schemas"
 N, P, D, DIM = 4, 5, 3, 2
@@ -48,14 +49,16 @@ def _strip(x):
     return x
 
 
-@pytest.mark.parametrize("cls,name", [(UavBroadcast, "uav_broadcast"), (WorldState, "world_state")])
+@pytest.mark.parametrize("cls,name", [(UavBroadcast, "uav_broadcast"), (WorldState, "world_state"),
+                                      (TaskRequest, "task_request"), (TaskState, "task_state"),
+                                      (FleetStatus, "fleet")])
 def test_schema_files_match_the_codec(cls, name):
     generated = msgspec.json.schema(cls)
     root = generated["$defs"].pop(cls.__name__)
     if generated["$defs"]:
         root["$defs"] = generated["$defs"]
     assert _strip(schema(name)) == _strip(root), f"msg_schemas/{name}.schema.json is out of date with messages.py"
-    assert schema(name)["$id"] == (BROADCAST_SCHEMA if cls is UavBroadcast else WORLD_SCHEMA)
+    assert schema(name)["$id"] == cls.__struct_config__.tag
     readme = (SCHEMAS / "README.md").read_text()
     assert f"{name}.schema.json" in readme
 
@@ -197,3 +200,61 @@ def test_hypothesis_fuzz_of_both_kinds_and_the_address_only_refuses():
     assert res.cases == 400 and sum(res.refused.values()) + sum(res.accepted.values()) == 800
     assert {"malformed", "unknown_version", "too_large", "unknown_uav"} <= set(res.refused)
     assert res.accepted["UavBroadcast"] and res.accepted["WorldState"]
+
+
+# ------------------------------------------------------------------ run-time tasks
+def world_with_tasks(added):
+    from hetuav_ros.ros.messages import TaskDef
+    p = P + len(added)
+    return WorldState(run="run-1", seq=3, phase="running", t=1.0, digest="x", uav_pos=[[0.0, 0.0]] * N,
+                      uav_state=[3] * N, uav_rem_exec=[0.0] * N, uav_rem_flight=[0.0] * N, uav_waiting=[0.0] * N,
+                      task_status=[1] * p, task_rem_exec=[0.0] * p, task_runs=[0] * p, applied=[0] * N,
+                      tasks_added=[TaskDef(task=P + k, position=pos, requirement=req, duration=dur)
+                                   for k, (pos, req, dur) in enumerate(added)])
+
+
+def test_world_states_carry_the_requested_tasks():
+    ok = world_with_tasks([([0.5, 0.5], [1, 0, 0], 1.0), ([0.1, 0.2], [0, 1, 1], 2.0)])
+    msg = codec.decode_world(Codec.encode(ok))
+    assert [t.task for t in msg.tasks_added] == [P, P + 1] and len(msg.task_status) == P + 2
+    jsonschema.validate(json.loads(Codec.encode(ok)), schema("world_state"))
+    for added, why in (([([0.5, 1.5], [1, 0, 0], 1.0)], "position"), ([([0.5, 0.5], [0, 0, 0], 1.0)], "requirement"),
+                       ([([0.5, 0.5], [1, 0], 1.0)], "requirement"), ([([0.5, 0.5], [1, 0, 0], -1.0)], "duration")):
+        with pytest.raises(MessageRejected, match=why):
+            codec.decode_world(Codec.encode(world_with_tasks(added)))
+    bad = json.loads(Codec.encode(ok))
+    bad["tasks_added"][1]["task"] = P + 5
+    with pytest.raises(MessageRejected, match="expected 6"):
+        codec.decode_world(json.dumps(bad))
+    short = json.loads(Codec.encode(ok))
+    short["task_status"] = short["task_status"][:P]
+    with pytest.raises(MessageRejected, match="task_status has 5 entries, expected 7"):
+        codec.decode_world(json.dumps(short))
+
+
+def test_task_requests_are_checked_against_the_mission():
+    def req(**kw):
+        return Codec.encode(TaskRequest(**{"run": "run-1", "request": "r", "op": "add", "position": [0.5, 0.5],
+                                            "requirement": [1, 0, 1], "duration": 1.0, **kw}))
+    assert codec.decode_request(req()).requirement == [1, 0, 1]
+    assert codec.decode_request(req(op="cancel", position=[], requirement=[], duration=0.0, task=3)).task == 3
+    cases = [(req(run="other"), "foreign_run"), (req(position=[0.5]), "out_of_range"),
+             (req(position=[0.5, float("nan")]), "malformed"), (req(requirement=[0, 0, 0]), "out_of_range"),
+             (req(requirement=[1, 1]), "out_of_range"), (req(duration=0.0), "out_of_range"),
+             (req(task=2), "out_of_range"), (req(op="cancel", task=-1, position=[], requirement=[], duration=0.0),
+                                             "out_of_range"),
+             (req(op="cancel", task=1), "out_of_range"), (b'{"schema": "hetuav.task_request/1"}', "malformed"),
+             (b'{"schema": "hetuav.task_request/2", "run": "run-1"}', "unknown_version"),
+             (b"x" * (MAX_MESSAGE_BYTES + 1), "too_large")]
+    for data, reason in cases:
+        with pytest.raises(MessageRejected) as e:
+            codec.decode_request(data)
+        assert e.value.reason == reason, (data[:80], e.value)
+
+
+def test_a_uav_codec_accepts_prelocks_of_tasks_it_has_not_heard_of_yet():
+    ahead = Codec("run-1", N, P, D, DIM, tasks_ahead=8)
+    pre = UavBroadcast(run="run-1", uav=1, seq=1, kind="prelock", target=P + 2, remaining=[0, 0, 0], ticket=1)
+    assert ahead.decode_broadcast(Codec.encode(pre)).target == P + 2
+    with pytest.raises(MessageRejected, match="out_of_range"):
+        codec.decode_broadcast(Codec.encode(pre))

@@ -247,6 +247,8 @@ def test_fuzz_1000s_of_bad_messages_change_nothing():
 
     def intercept(topic: str, payload: bytes) -> list[bytes]:
         out = [payload]
+        if topic not in old:
+            return out  # the service topics: tests/test_serve.py has their hostile requests
         for _ in range(rng.randrange(4, 20)):
             bad = bad_messages(rng, topic, payload, codec, old[topic])
             sent["bad"] += len(bad)

@@ -525,6 +525,15 @@ class Simulator:
         if not self._pending:
             self._advance()
 
+    def stop(self) -> None:
+        """End the mission now (a served mission stopped while busy): it is cut like a time
+        limit at the current time (``timeout``; the schedule's ``t_limit`` is now)."""
+        if self.done:
+            return
+        self.t_limit = self.t
+        self.timeout = True
+        self._end(self.t)
+
     def take_rollbacks(self) -> np.ndarray:
         """(n,) rollbacks per UAV since the last call (for per-step CCT penalties)."""
         out = self.rollbacks - self._last_rollbacks

@@ -72,6 +72,10 @@ class Belief:
             self.latest[w] = msg
             self.history[w].append(msg)
 
+    def grow(self, instance: Instance) -> None:
+        """Tasks were requested at run time: ``instance`` is the old one with them appended."""
+        self.inst = instance
+
     def sense(self, state: WorldState) -> None:
         """Take in a world state (checked by the codec). Older ones than the current are
         refused: sensing never goes back in time."""
@@ -100,8 +104,8 @@ class Belief:
         """The task UAV w holds a live pre-lock on, judged on its intention ``msg`` (one of
         ``intents()``; None: it has said nothing), or NO_TARGET."""
         ws = self.world
-        if ws is None or msg is None or msg.kind != "prelock":
-            return NO_TARGET
+        if ws is None or msg is None or msg.kind != "prelock" or msg.target >= len(ws.task_status):
+            return NO_TARGET  # (a task requested at run time this UAV has not heard of yet)
         j = msg.target
         live = prelock_live(msg.task_runs, ws.task_status[j], ws.task_runs[j], ws.uav_state[w] == FAILED)
         return j if live else NO_TARGET
@@ -109,7 +113,7 @@ class Belief:
     def target(self, w: int, msg: UavBroadcast | None) -> int:
         """UAV w's target judged on its intention ``msg`` (``rules.target``), or NO_TARGET."""
         ws = self.world
-        if ws is None or msg is None or msg.kind not in ("prelock", "commit"):
+        if ws is None or msg is None or msg.kind not in ("prelock", "commit") or msg.target >= len(ws.task_status):
             return NO_TARGET
         stamp = msg.task_runs if msg.kind == "prelock" else msg.task_runs - 1
         return target(msg.target, stamp, ws.task_status, ws.task_runs, ws.uav_state[w])

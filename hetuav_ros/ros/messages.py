@@ -11,7 +11,7 @@ JSON Schema in ``msg_schemas/`` (``tests/test_messages.py`` checks they agree):
     started with it), ``rollback`` (its countdown expired). Each with its id and a
     sequence number, strictly increasing per UAV.
 
-``WorldState`` (``hetuav.world_state/2``), world simulator -> the UAVs it concerns
+``WorldState`` (``hetuav.world_state/3``), world simulator -> the UAVs it concerns
     ``to`` names the UAVs a state concerns (``address``), or ``"*"`` for all; a transport
     may deliver only those (``Codec.world_filter``: ROS 2 content-filtered topics), so
     fifty UAV processes are not all woken by every state. What sensors see at simulation
@@ -20,7 +20,23 @@ JSON Schema in ``msg_schemas/`` (``tests/test_messages.py`` checks they agree):
     decisions it refused (``rejected``); and, per
     UAV, the last broadcast it has applied (``applied``), so a decider can wait until it
     has heard everything the world has acted on. It never carries pre-locks, targets or
-    remaining requirements: those a UAV learns only from the other UAVs' broadcasts.
+    remaining requirements: those a UAV learns only from the other UAVs' broadcasts. Every
+    state carries the definitions of the tasks requested at run time (``tasks_added``), so
+    each state alone tells a UAV the whole task table.
+
+Three more for the swarm as a service (docs/SERVE.md):
+
+``TaskRequest`` (``hetuav.task_request/1``), any client -> the world, on ``task_requests``
+    ``add`` a task (request id, position, requirement, duration) or ``cancel`` one not
+    started yet (its task id).
+
+``TaskState`` (``hetuav.task_state/1``), the world -> clients, on ``task_states``
+    A request ``accepted`` (with the task's id) or ``rejected`` (with a reason from
+    ``REQUEST_REJECT_REASONS``), then each task's ``open`` / ``running`` / ``done`` /
+    ``failed`` / ``cancelled`` as it happens.
+
+``FleetStatus`` (``hetuav.fleet/1``), the world -> tools and dashboards, on ``fleet``
+    Each UAV's state, position and target, and each task's state, at 1 Hz and on change.
 
 Decoding is two steps, both in ``Codec``: ``msgspec`` checks the JSON and the types
 (malformed, unknown version), then ``Codec`` checks the values against the mission (ids in
@@ -39,9 +55,15 @@ from typing import Annotated, Literal
 
 import msgspec
 
+from ..core.model import DURATION_RANGE
+
 BROADCAST_SCHEMA = "hetuav.uav_broadcast/1"
-WORLD_SCHEMA = "hetuav.world_state/2"
-"""Version 2 added ``to`` (the addressees) as the first field after the schema id."""
+WORLD_SCHEMA = "hetuav.world_state/3"
+"""Version 2 added ``to`` (the addressees) as the first field after the schema id; version 3
+``tasks_added`` (the tasks requested at run time)."""
+REQUEST_SCHEMA = "hetuav.task_request/1"
+TASK_STATE_SCHEMA = "hetuav.task_state/1"
+FLEET_SCHEMA = "hetuav.fleet/1"
 
 MAX_MESSAGE_BYTES = 1 << 20
 """Larger payloads are refused before parsing (a world state of 1000 UAVs is ~100 kB)."""
@@ -62,6 +84,15 @@ REJECT_REASONS = (
     "reordered",        # older than the last one seen from that sender
     "inconsistent",     # well-formed but contradicting the protocol (e.g. wrong ticket)
 )
+REQUEST_REJECT_REASONS = REJECT_REASONS + (
+    "uncoverable",      # add: no alive UAV (all of them together) can cover the requirement
+    "unknown_task",     # cancel: no such task in this mission
+    "not_cancellable",  # cancel: the task has started (or is over)
+    "mission_over",     # the mission has ended: it takes no request
+)
+"""Why the world rejects a task request (``TaskState.reason``): the codec's reasons (a
+``malformed`` request, a ``duplicate`` request id, a ``foreign_run``...) and the world's."""
+TASK_STATES = ("accepted", "rejected", "open", "running", "done", "failed", "cancelled")
 
 _Id = Annotated[int, msgspec.Meta(ge=-1, le=MAX_ID)]
 _Count = Annotated[int, msgspec.Meta(ge=0, le=1 << 53)]
@@ -149,7 +180,7 @@ class WorldState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema",
     uav_rem_exec: Annotated[list[float], _List] = []
     uav_rem_flight: Annotated[list[float], _List] = []
     uav_waiting: Annotated[list[float], _List] = []
-    task_status: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=4)]], _List] = []
+    task_status: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=5)]], _List] = []
     task_rem_exec: Annotated[list[float], _List] = []
     task_runs: Annotated[list[_Count], _List] = []
     t_hist: float = 0.0
@@ -159,6 +190,80 @@ class WorldState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema",
     rejected: Annotated[list[Rejection], _List] = []
     outcome: Annotated[str, msgspec.Meta(max_length=64)] = ""
     """phase done: "success", "deadlock", "timeout", "incomplete" or "aborted"."""
+    tasks_added: Annotated[list["TaskDef"], _List] = []
+    """The tasks requested at run time, ids p, p+1, ... after the instance's p tasks: the task
+    arrays above have p + len(tasks_added) entries."""
+
+
+class TaskDef(msgspec.Struct, forbid_unknown_fields=True):
+    """A task requested at run time, as the world announces it in ``WorldState.tasks_added``."""
+
+    task: _Id
+    position: Annotated[list[float], msgspec.Meta(max_length=3)]
+    requirement: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=1 << 31)]], msgspec.Meta(max_length=1024)]
+    duration: float
+    """Nominal duration."""
+
+
+class TaskRequest(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=REQUEST_SCHEMA, kw_only=True):
+    """A client's request to the running mission (``hetuav task add`` / ``cancel``)."""
+
+    run: _Str
+    """Mission id (the endpoint file names it): a request for another mission is refused."""
+    request: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
+    """The client's id of this request, unique in the mission (answers carry it)."""
+    op: Literal["add", "cancel"]
+    position: Annotated[list[float], msgspec.Meta(max_length=3)] = []
+    """add: the task's position (dim coordinates in [0, 1])."""
+    requirement: Annotated[list[Annotated[int, msgspec.Meta(ge=0, le=1 << 31)]], msgspec.Meta(max_length=1024)] = []
+    """add: the task's requirement vector (d non-negative integers, not all 0)."""
+    duration: float = 0.0
+    """add: the task's duration (> 0)."""
+    task: _Id = -1
+    """cancel: the id of the task to cancel."""
+
+
+class TaskState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=TASK_STATE_SCHEMA, kw_only=True):
+    """The world's answer to a request, or a task's new state."""
+
+    run: _Str
+    seq: Annotated[int, msgspec.Meta(ge=1, le=1 << 53)]
+    """Sequence number of the world's task states, strictly increasing."""
+    t: float
+    """Simulation time (a request's answer: the time the world applied it)."""
+    state: Literal["accepted", "rejected", "open", "running", "done", "failed", "cancelled"]
+    request: _Str = ""
+    """The request this answers, or that made the task ("" for the instance's own tasks)."""
+    task: _Id = -1
+    """The task (-1: a rejected add)."""
+    reason: Annotated[str, msgspec.Meta(max_length=512)] = ""
+    """rejected: one of ``REQUEST_REJECT_REASONS``, a colon, and the detail."""
+
+
+class FleetUav(msgspec.Struct, forbid_unknown_fields=True):
+    id: _Id
+    state: Literal["flying", "waiting", "executing", "at_base", "failed"]
+    position: Annotated[list[float], msgspec.Meta(max_length=3)]
+    target: _Id = -1
+    """The task it heads to, waits at or executes; -1: its base."""
+
+
+class FleetTask(msgspec.Struct, forbid_unknown_fields=True):
+    id: _Id
+    state: Literal["hidden", "open", "executing", "done", "failed", "cancelled"]
+    request: _Str = ""
+
+
+class FleetStatus(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema", tag=FLEET_SCHEMA, kw_only=True):
+    """What the fleet is doing, for tools and dashboards (``hetuav fleet``)."""
+
+    run: _Str
+    seq: Annotated[int, msgspec.Meta(ge=1, le=1 << 53)]
+    t: float
+    phase: Literal["discovery", "running", "idle", "done"]
+    """idle: serve mode, every task over and every UAV at its base, waiting for requests."""
+    uavs: Annotated[list[FleetUav], _List] = []
+    tasks: Annotated[list[FleetTask], _List] = []
 
 
 class MessageRejected(Exception):
@@ -173,6 +278,9 @@ class MessageRejected(Exception):
 
 _broadcast_decoder = msgspec.json.Decoder(UavBroadcast)
 _world_decoder = msgspec.json.Decoder(WorldState)
+_request_decoder = msgspec.json.Decoder(TaskRequest)
+_task_state_decoder = msgspec.json.Decoder(TaskState)
+_fleet_decoder = msgspec.json.Decoder(FleetStatus)
 
 
 def _enc_hook(x):
@@ -201,11 +309,19 @@ class Codec:
     state, so a caller that drops rejected messages keeps its state intact.
     """
 
-    def __init__(self, run: str, n: int, p: int, d: int, dim: int):
-        self.run, self.n, self.p, self.d, self.dim = run, n, p, d, dim
+    def __init__(self, run: str, n: int, p: int, d: int, dim: int, tasks_ahead: int = 0):
+        """``p``: the instance's tasks. ``tasks_ahead``: how many more task ids than it knows a
+        broadcast may name (a UAV: a peer may pre-lock a requested task before this UAV has
+        heard of it; the world, which knows every task, 0). ``set_tasks`` grows ``p``."""
+        self.run, self.n, self.p0, self.p, self.d, self.dim = run, n, p, p, d, dim
+        self.tasks_ahead = int(tasks_ahead)
+
+    def set_tasks(self, p: int) -> None:
+        """The mission now has ``p`` tasks (the instance's and the requested ones)."""
+        self.p = int(p)
 
     @staticmethod
-    def encode(msg: UavBroadcast | WorldState) -> bytes:
+    def encode(msg: UavBroadcast | WorldState | TaskRequest | TaskState | FleetStatus) -> bytes:
         return _encoder.encode(msg)
 
     # ---------------------------------------------------------------- decoding
@@ -218,8 +334,9 @@ class Codec:
         _finite("free_wall", msg.free_wall)
         kind = msg.kind
         if kind in ("prelock", "commit", "rollback"):
-            if not 0 <= msg.target < self.p:
-                raise MessageRejected("out_of_range", f"{kind}: target = {msg.target}: tasks are 0..{self.p - 1}")
+            if not 0 <= msg.target < self.p + self.tasks_ahead:
+                raise MessageRejected("out_of_range", f"{kind}: target = {msg.target}: tasks are "
+                                                      f"0..{self.p + self.tasks_ahead - 1}")
         elif msg.target != -1:
             raise MessageRejected("out_of_range", f"{kind}: target = {msg.target}: must be -1")
         if kind == "prelock":
@@ -259,8 +376,14 @@ class Codec:
         _finite_time("t", msg.t)
         _finite("t_hist", msg.t_hist)
         if msg.phase == "discovery":
+            if msg.tasks_added:
+                raise MessageRejected("out_of_range", "discovery: tasks_added must be empty")
             return msg
-        n, p = self.n, self.p
+        for k, td in enumerate(msg.tasks_added):
+            if td.task != self.p0 + k:
+                raise MessageRejected("out_of_range", f"tasks_added[{k}].task = {td.task}, expected {self.p0 + k}")
+            self.check_task(f"tasks_added[{k}]", td.position, td.requirement, td.duration)
+        n, p = self.n, self.p0 + len(msg.tasks_added)
         for name, size in (("uav_pos", n), ("uav_state", n), ("uav_rem_exec", n), ("uav_rem_flight", n),
                            ("uav_waiting", n), ("applied", n), ("task_status", p), ("task_rem_exec", p),
                            ("task_runs", p)):
@@ -282,6 +405,46 @@ class Codec:
         for rej in msg.rejected:
             if not 0 <= rej.uav < n:
                 raise MessageRejected("unknown_uav", f"rejected: uav = {rej.uav}: this mission has UAVs 0..{n - 1}")
+        return msg
+
+    def check_task(self, where: str, position: list[float], requirement: list[int], duration: float) -> None:
+        """A task's data against the mission's sizes and the instance rules' ranges (the world
+        also checks the fleet can cover it)."""
+        if len(position) != self.dim or not all(math.isfinite(c) and 0.0 <= c <= 1.0 for c in position):
+            raise MessageRejected("out_of_range", f"{where}.position = {position}: expected {self.dim} numbers in [0, 1]")
+        if len(requirement) != self.d or not any(requirement):
+            raise MessageRejected("out_of_range", f"{where}.requirement = {requirement[:16]}: expected {self.d} "
+                                                  f"non-negative integers, not all 0")
+        lo, hi = DURATION_RANGE
+        if not (math.isfinite(duration) and lo <= duration <= hi):
+            raise MessageRejected("out_of_range", f"{where}.duration = {duration}: expected a number in [{lo:g}, {hi:g}]")
+
+    def decode_request(self, data: bytes | str) -> TaskRequest:
+        """A task request, checked against the mission (the world checks duplicates, coverage,
+        and whether a task to cancel exists and has not started)."""
+        msg = self._parse(data, _request_decoder, REQUEST_SCHEMA)
+        self._check_run(msg.run)
+        if msg.op == "add":
+            if msg.task != -1:
+                raise MessageRejected("out_of_range", f"add: task = {msg.task}: an added task gets its id from the world")
+            self.check_task("add", msg.position, msg.requirement, msg.duration)
+        elif msg.position or msg.requirement or msg.duration or msg.task < 0:
+            raise MessageRejected("out_of_range", f"cancel: task = {msg.task}: a cancel names a task id >= 0 "
+                                                  f"and nothing else")
+        return msg
+
+    def decode_task_state(self, data: bytes | str) -> TaskState:
+        msg = self._parse(data, _task_state_decoder, TASK_STATE_SCHEMA)
+        self._check_run(msg.run)
+        _finite_time("t", msg.t)
+        return msg
+
+    def decode_fleet(self, data: bytes | str) -> FleetStatus:
+        msg = self._parse(data, _fleet_decoder, FLEET_SCHEMA)
+        self._check_run(msg.run)
+        _finite_time("t", msg.t)
+        if len(msg.uavs) != self.n:
+            raise MessageRejected("out_of_range", f"uavs has {len(msg.uavs)} entries, expected {self.n}")
         return msg
 
     def _parse(self, data: bytes | str, decoder: msgspec.json.Decoder, schema: str):

@@ -10,12 +10,14 @@ from the same command line and hand a ``ZenohTransport`` in. No rclpy, no zenoh 
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 from ..core.errors import HetuavError
+from ..core.model import MAX_T_LIMIT
 from ..core.schedule import write_atomic
 from ..core.validate import validate_schedule
 from ..planners.spec import format_spec, parse_spec, planner_from_spec
@@ -33,7 +35,7 @@ WORLD_PARAMETERS: dict[str, Any] = {
     "run_id": "", "instance": "", "scenario": "", "instance_seed": 0, "seed": 0, "sim_config": "{}",
     "perturbation": "{}", "time_mode": LOCKSTEP, "time_scale": 10.0, "planner": "greedy",
     "output_dir": "", "record": "", "recording_id": "", "discovery_timeout": 120.0, "decision_timeout": 10.0,
-    "death_grace": DEATH_GRACE_S, "status": False, "log_level": "info"}
+    "death_grace": DEATH_GRACE_S, "status": False, "log_level": "info", "serve": False}
 """The world process's parameters and their defaults (meanings: ``world_sim``'s docstring)."""
 
 UAV_SPIN_PERIOD = 0.05
@@ -46,6 +48,9 @@ pacing needs a fine grain; lockstep is driven by the answers, ticks only time ou
 END_FLUSH_S = 2.0
 """Seconds the world waits at the end for every UAV to acknowledge the final state."""
 EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
+STOP_SIGNAL = signal.SIGUSR1
+"""A served mission (``serve``) ends when the world gets this signal: it writes its results
+and exits (the launcher sends it on SIGINT / SIGTERM)."""
 UAV_STATS_FORMAT = "hetuav.uav_stats"
 """The ``stats_file`` a UAV writes when its mission ends (``UavRole.write_stats``)."""
 
@@ -136,13 +141,27 @@ class WorldRole:
             perturbation=perturbation_from(parse_json_param("perturbation", p["perturbation"])),
             mode=p["time_mode"], time_scale=float(p["time_scale"]), planner_info=planner_info, logger=self.log,
             recorder=self.recorder, discovery_timeout=float(p["discovery_timeout"]),
-            decision_timeout=float(p["decision_timeout"]), death_grace=float(p["death_grace"]))
+            decision_timeout=float(p["decision_timeout"]), death_grace=float(p["death_grace"]),
+            serve=bool(p["serve"]))
+        self.stop_signalled = False
+        if p["serve"]:
+            cfg = spec.sim_config()
+            if cfg.t_limit is None or cfg.t_limit < MAX_T_LIMIT:
+                self.log.warning("serve mode with a time limit of %s: the mission ends there (the launcher sets "
+                                 "sim_config t_limit to %g)", cfg.t_limit or self.instance.t_limit, MAX_T_LIMIT)
+            signal.signal(STOP_SIGNAL, self._on_stop_signal)
+
+    def _on_stop_signal(self, signum, frame) -> None:
+        self.stop_signalled = True  # acted on in the loop (``run``), not inside the handler
 
     def run(self, spin_once: SpinOnce) -> int:
         """Until the mission ends; then the results. The exit status of ``world_sim``."""
         agent = self.agent
 
         def tick() -> None:
+            if self.stop_signalled and not agent.finished:
+                self.log.info("stop signal: ending the served mission")
+                agent.stop()
             agent.tick()
             self.status()
 
@@ -165,7 +184,7 @@ class WorldRole:
             return
         self.last_status = now
         a = self.agent
-        line = {"phase": "done" if a.finished else a.phase, "t": round(float(a.clock_t), 6),
+        line = {"phase": "done" if a.finished else "idle" if a.idle else a.phase, "t": round(float(a.clock_t), 6),
                 "alive": int(a.alive.sum()), "ready": int((a.alive & a.hello_ok).sum()),
                 "decisions": int(a.sim.decisions), "dead": sorted(int(u) for u in a.dead)}
         if a.phase == "discovery":  # what the start waits for: hellos seen, and the fewest peers a UAV hears
@@ -216,9 +235,11 @@ def mission_summary(agent: WorldAgent, problems: list[str]) -> dict[str, Any]:
         "instance": s.instance_name, "run_id": agent.run, "outcome": agent.outcome,
         "mission_complete": complete,
         "tasks": {"done": statuses.count("done"), "uncoverable": statuses.count("failed"),
-                  "open": statuses.count("open")},
+                  "open": statuses.count("open"), "cancelled": statuses.count("cancelled"),
+                  "requested": len(s.requested)},
         "schedule_valid": not problems, "schedule_problems": problems[:20],
         "metrics": s.metrics,
         "deployment": agent.stats.to_dict(),
         "messages": agent.msgs.to_dict(),
+        "service": agent.service_summary(),
     }

@@ -30,7 +30,8 @@ import numpy as np
 
 from ..core.config import SimConfig
 from ..core.instance_io import instance_digest
-from ..core.model import Instance
+from ..core.errors import HetuavError
+from ..core.model import Instance, Task
 from ..core.rules import COMMITTED, EXPIRED, VOID, after_prelock, cct_countdown, countdown_status
 from ..core.view import FAILED
 from ..planners.base import OnlinePlanner
@@ -99,6 +100,10 @@ def fleet_decision_timing(samples: dict[str, dict[str, list[float]]], expected: 
     return out
 
 
+TASKS_AHEAD = 1024
+"""A peer's broadcast may name up to this many task ids past the tasks this UAV knows: tasks
+requested at run time that the peer has heard of first (``Codec``'s ``tasks_ahead``)."""
+
 WORLD_LOST_GRACE_S = 5.0
 """A UAV stops by itself ("the world simulator is gone") once the world's liveliness is
 lost and the world has also been silent for this many seconds (``world_lost_grace``)."""
@@ -123,7 +128,8 @@ class UavAgent:
         self.hello_period, self.barrier_timeout, self.world_timeout = hello_period, barrier_timeout, world_timeout
         self.world_lost_grace = world_lost_grace
         self.world_lost_wall: float | None = None
-        self.codec = Codec(run, instance.n, instance.p, instance.d, instance.dim)
+        self.codec = Codec(run, instance.n, instance.p, instance.d, instance.dim, tasks_ahead=TASKS_AHEAD)
+        self.base_inst = instance
         self.digest = mission_digest(instance_digest(instance), self.cfg.to_dict())
         self.belief = Belief(instance, uav, self.cfg)
         self.msgs = MessageStats(self.log)
@@ -174,11 +180,17 @@ class UavAgent:
                                       f"world seq {msg.seq} after seq {self.world_seq}")
             if msg.digest != self.digest:
                 raise MessageRejected("inconsistent", f"world mission digest {msg.digest}, this UAV's {self.digest}")
+            grown = self._grown(msg)
             self.belief.sense(msg)
         except MessageRejected as e:
             self.msgs.reject(e, TOPIC_WORLD)
             return
         self.msgs.accept("world")
+        if grown is not None:
+            self.inst = grown
+            self.belief.grow(grown)
+            self.codec.set_tasks(grown.p)
+            self.log.info("%d task(s) requested at run time: %d tasks now", grown.p - self.base_inst.p, grown.p)
         self.world_seq = msg.seq
         if not self.world_seen:
             self.last_hello = -1e9  # say hello again at once: now it can say it sees the world
@@ -199,6 +211,17 @@ class UavAgent:
         # Lost liveliness alone can be a moment of CPU starvation: stop only if the world
         # also stays silent for world_lost_grace seconds (tick()).
         self.world_lost_wall = None if alive else self.tr.wall_time()
+
+    def _grown(self, msg: WorldState) -> Instance | None:
+        """The instance with the tasks of ``msg.tasks_added`` this UAV does not know yet, or None."""
+        known = self.inst.p - self.base_inst.p
+        if msg.phase == "discovery" or len(msg.tasks_added) <= known:
+            return None
+        new = [Task(tuple(td.position), tuple(td.requirement), float(td.duration)) for td in msg.tasks_added[known:]]
+        try:
+            return self.inst.with_tasks(new)
+        except HetuavError as e:
+            raise MessageRejected("out_of_range", f"tasks_added: {e}") from None
 
     # ================================================================== behaviour
     def _sense(self, ws: WorldState) -> None:

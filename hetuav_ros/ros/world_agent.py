@@ -65,6 +65,7 @@ from ..transport.dds import DEATH_GRACE_S
 from .messages import (Codec, Decider, MessageRejected, MessageStats, Rejection, UavBroadcast, WorldState,
                        address, mission_digest)
 from .world_discovery import WorldDiscovery
+from .world_service import WorldService
 
 LOCKSTEP, FREE = "lockstep", "free"
 
@@ -135,7 +136,7 @@ def _ms(x: float | None) -> float | None:
     return None if x is None else round(1000.0 * x, 3)
 
 
-class WorldAgent(WorldDiscovery):
+class WorldAgent(WorldDiscovery, WorldService):
     """The world simulator of one mission. Drive it with ``tick()`` (and the transport's
     ``spin_once``) until ``finished``; then ``schedule`` and ``stats`` hold the results."""
 
@@ -145,7 +146,7 @@ class WorldAgent(WorldDiscovery):
                  logger: logging.Logger | None = None, recorder: Any = None,
                  discovery_timeout: float = 120.0, decision_timeout: float = 10.0, repeat_after: float = 1.0,
                  clock_hz: float = 20.0, death_grace: float = DEATH_GRACE_S, address_all_every: float = 1.0,
-                 on_instant: Callable[[float], None] | None = None):
+                 on_instant: Callable[[float], None] | None = None, serve: bool = False):
         if mode not in (LOCKSTEP, FREE):
             raise ValueError(f"mode = {mode!r}: expected {LOCKSTEP!r} or {FREE!r}")
         if not (math.isfinite(time_scale) and time_scale > 0):
@@ -197,6 +198,7 @@ class WorldAgent(WorldDiscovery):
         self.last_all_wall = -math.inf                    # last state addressed to everyone
         self.sent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (uav_state, task_status, runs) last sent
         transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
+        self._init_service(serve)
         transport.declare_alive("world")
         for u in range(n):
             transport.watch_alive(f"uav_{u}", self.on_alive)
@@ -289,12 +291,17 @@ class WorldAgent(WorldDiscovery):
             self._pace(now)
         self._progress()
         self._timeouts(now)
+        if not self.finished:
+            self._publish_fleet(now)
 
     def _pace(self, now: float) -> None:
-        """Free mode: move the published clock towards the simulator's time at time_scale."""
+        """Free mode: move the published clock towards the simulator's time at time_scale (in
+        serve mode's idle time, on and on)."""
         t0, w0 = self.anchor
-        target = min(self.sim.t, t0 + self.time_scale * (now - w0))
-        reached = target >= self.sim.t  # an instant: publish at once, the deciders wait for it
+        target = t0 + self.time_scale * (now - w0)
+        if not self.idle:
+            target = min(self.sim.t, target)
+        reached = not self.idle and target >= self.sim.t  # an instant: publish at once, the deciders wait for it
         if target > self.clock_t and (reached or now - self.last_clock_wall >= self.clock_period):
             self.clock_t = target
             self.tr.publish_clock(target)
@@ -304,9 +311,19 @@ class WorldAgent(WorldDiscovery):
         """Advance the protocol as far as the answers received allow."""
         if self.phase != "running" or self.finished:
             return
+        if self.queued:
+            self._apply_queued()
         sim = self.sim
         while True:
             self._take_events()
+            now = self.tr.wall_time()
+            self._announce_tasks(now)
+            if sim.done and self.serve and not self.stop_requested:
+                if not self.idle:
+                    self._enter_idle(now)
+                self._publish_if_new(now, [])
+                self._publish_fleet(now)
+                return
             if sim.done:
                 self._finish()
                 return
@@ -339,7 +356,8 @@ class WorldAgent(WorldDiscovery):
         self.open_ticket[u] = (int(self.ticket_no[u]), sync, now)
 
     def _apply(self, u: int, msg: UavBroadcast, now: float) -> None:
-        sim, inst = self.sim, self.inst
+        sim = self.sim
+        inst = sim.inst  # the instance and the tasks requested so far
         action = 0 if msg.kind == "base" else msg.target + 1
         if not sim.mask(u)[action]:
             self.stats.rejected_decisions += 1
@@ -445,7 +463,8 @@ class WorldAgent(WorldDiscovery):
                 task_rem_exec=v.task_rem_exec.tolist(), task_runs=runs.tolist(), t_hist=float(v.t_hist),
                 deciders=[Decider(uav=u, ticket=self.open_ticket[u][0], sync=self.open_ticket[u][1])
                           for u in deciders if u in self.open_ticket],
-                applied=self.applied.tolist(), rejected=self.rejections[-32:], outcome=self.outcome)
+                applied=self.applied.tolist(), rejected=self.rejections[-32:], outcome=self.outcome,
+                tasks_added=self.tasks_added)
         self.tr.publish(TOPIC_WORLD, self.codec.encode(msg))
         self.last_publish_wall = now
 
@@ -466,6 +485,7 @@ class WorldAgent(WorldDiscovery):
         self.clock_t = float(sim.t)
         self.tr.publish_clock(self.clock_t)
         self._publish_state(now, [])
+        self._publish_fleet(now, force=True)
         if self.recorder is not None:
             self.recorder.log_metrics(self.schedule.metrics)
         self.log.info("mission over at t=%.3f: %s, %d decisions, %.2f s wall", sim.t, self.outcome,

@@ -31,6 +31,13 @@ TOPIC_BROADCAST = "broadcast"
 """The ONE shared topic every UAV broadcasts on and listens to (the world listens too)."""
 TOPIC_WORLD = "world"
 """The world simulator's sensed state and decision tickets."""
+TOPIC_REQUESTS = "task_requests"
+"""Task requests of clients (``hetuav task add``) to the running mission."""
+TOPIC_TASK_STATES = "task_states"
+"""The world's answers to task requests, and each task's state changes."""
+TOPIC_FLEET = "fleet"
+"""The world's fleet status (UAVs and tasks), for tools and dashboards."""
+TOPICS = (TOPIC_BROADCAST, TOPIC_WORLD, TOPIC_REQUESTS, TOPIC_TASK_STATES, TOPIC_FLEET)
 
 OnMessage = Callable[[bytes], None]
 OnAlive = Callable[[str, bool], None]

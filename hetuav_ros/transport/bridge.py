@@ -32,7 +32,7 @@ import logging
 from collections import OrderedDict
 from typing import Any
 
-from .base import TOPIC_BROADCAST, TOPIC_WORLD
+from .base import TOPICS
 
 log = logging.getLogger("hetuav.bridge")
 
@@ -56,7 +56,7 @@ class Bridge:
         self._proxies: dict[str, Any] = {}   # DDS liveliness publishers standing for Zenoh agents
         self._clock: float | None = None
         self.relayed = {"ros2_to_zenoh": 0, "zenoh_to_ros2": 0, "echoes_dropped": 0}
-        for topic in (TOPIC_BROADCAST, TOPIC_WORLD):
+        for topic in TOPICS:
             ros.subscribe(topic, lambda data, topic=topic: self._from_ros(topic, data))
             zen.subscribe(topic, lambda data, topic=topic: self._from_zenoh(topic, data))
         for name in self.names:

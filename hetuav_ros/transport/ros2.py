@@ -35,7 +35,8 @@ from std_msgs.msg import String
 from .base import OnAlive, OnMessage, Transport, matching
 from .dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S
 
-TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world"}
+TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world", "task_requests": "/hetuav/task_requests",
+          "task_states": "/hetuav/task_states", "fleet": "/hetuav/fleet"}
 
 MESSAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)

@@ -36,10 +36,10 @@ from typing import Any, Callable
 
 import zenoh
 
-from .base import TOPIC_BROADCAST, TOPIC_WORLD, OnAlive, OnMessage, Transport, matching
+from .base import TOPICS, OnAlive, OnMessage, Transport, matching
 from .zenoh_config import zenoh_config
 
-KEYS = {TOPIC_BROADCAST: "hetuav/broadcast", TOPIC_WORLD: "hetuav/world"}
+KEYS = {topic: f"hetuav/{topic}" for topic in TOPICS}
 CLOCK_KEY = "hetuav/clock"
 ALIVE_PREFIX = "hetuav/alive"
 DRAIN_LIMIT = 1000

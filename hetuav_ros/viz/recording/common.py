@@ -30,17 +30,20 @@ TASK_STATE_COLOURS = {
     "executing": 0x31A354FF,
     "done": 0x525252FF,
     "failed": 0xD62728FF,
+    "cancelled": 0x9E9E9E80,
 }
 TYPE_COLOURS = (0x1F77B4FF, 0x9467BDFF, 0x8C564BFF, 0xE377C2FF, 0x17BECFFF, 0xBCBD22FF, 0x7F7F7FFF, 0x393B79FF)
 
 EVENT_LEVELS = {
-    # kind -> Rerun text-log level. The first six are the simulator's (schedule.Event.kind).
+    # kind -> Rerun text-log level. The first seven are the simulator's (schedule.Event.kind).
     "rollback": "WARN",
     "failure": "ERROR",
     "appear": "INFO",
     "interrupt": "WARN",
     "abandon": "INFO",
     "task_failed": "ERROR",
+    "cancel": "WARN",       # a task cancelled by a run-time request
+    "request": "INFO",      # a task requested at run time (the world's service)
     "task_start": "INFO",   # derived by log_world from task state changes
     "task_done": "INFO",
     "kill": "ERROR",        # a UAV process killed on purpose (launch script --kill)

@@ -317,7 +317,26 @@ class MissionRecorder:
 
     def log_world_from_simulator(self, sim) -> None:
         """``log_world`` from a core ``Simulator``'s live state at its current time."""
+        if self.instance is not None and sim.inst.p > self.instance.p:
+            self.grow(sim.inst)
         self.log_world(sim.t, sim.positions(), sim.state, sim.target, sim.task_status)
+
+    def grow(self, instance: Instance) -> None:
+        """Tasks were requested at run time (``instance`` extends the logged one): their state
+        lanes join the recording; each task appears in the world view when its state is
+        first logged (its request time)."""
+        if not instance.extends(self._need_instance("grow")):
+            raise InputError("instance", instance.name, "not the recorded instance with tasks appended")
+        old = self.instance.p
+        self.instance = instance
+        self._task_last.extend([None] * (instance.p - old))
+        if self.role != "world":
+            return
+        task_cfg = self.rr.StateConfiguration(values=list(TASK_STATE_NAMES),
+                                              colors=[TASK_STATE_COLOURS[s] for s in TASK_STATE_NAMES])
+        for j in range(old, instance.p):
+            self.rec.log(f"schedule/task/{j}", task_cfg, static=True)
+        self._done()
 
     def log_event(self, t: float, kind: str, uav: int | None = None, task: int | None = None,
                   text: str | None = None) -> None:
@@ -423,6 +442,8 @@ def _event_text(kind: str, uav: int | None, task: int | None) -> str:
         "interrupt": f"{tj} interrupted: {who} failed and the rest no longer cover it",
         "abandon": f"{who} released its place at {tj} (not needed any more)",
         "task_failed": f"{tj} failed: the surviving fleet cannot cover it",
+        "cancel": f"{tj} cancelled",
+        "request": f"{tj} requested",
         "task_start": f"{tj} started",
         "task_done": f"{tj} done",
         "kill": f"{who} killed",
