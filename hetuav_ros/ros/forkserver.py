@@ -67,6 +67,10 @@ PRELOAD = {
               "hetuav_ros.planners.policy", "hetuav_ros.policy.numpy_policy"),
 }
 """What the server imports before it forks, by the transports its children use."""
+TYPE_SUPPORT = ("std_msgs.msg:String", "rosgraph_msgs.msg:Clock", "rcl_interfaces.msg:ParameterEvent",
+                "type_description_interfaces.srv:GetTypeDescription")
+"""ROS 2 message types whose type-support libraries the server loads too (``ros2``): the ones
+a UAV node creates endpoints for, so a child does not load them again."""
 
 
 def preload_for(transport: str) -> list[str]:
@@ -311,6 +315,16 @@ def main(argv: list[str] | None = None) -> int:
     for module in dict.fromkeys(m for k in kinds for m in PRELOAD[k]):
         importlib.import_module(module)
         loaded.append(module)
+    if "ros2" in kinds:
+        from rclpy.type_support import check_for_type_support
+
+        for name in TYPE_SUPPORT:
+            module, _, cls = name.partition(":")
+            try:
+                check_for_type_support(getattr(importlib.import_module(module), cls))
+            except (ImportError, AttributeError):  # a ROS 2 without that type: the child loads what it needs
+                continue
+            loaded.append(name)
     return serve(sock, loaded)
 
 
