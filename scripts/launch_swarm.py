@@ -8,6 +8,7 @@
     .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --transport zenoh
     .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --transport zenoh --zenoh-router
     .venv/bin/python scripts/launch_swarm.py --scenario S2 --seed 0 --transport mixed
+    .venv/bin/python scripts/launch_swarm.py --scenario S1 --seed 0 --serve     # then: hetuav task add ...
 
 --transport ros2 (default): DDS stays on loopback (config/fastdds_loopback.xml) on a ROS
 domain id of its own. zenoh: the same nodes over Zenoh, peers on tcp/127.0.0.1 with
@@ -22,7 +23,8 @@ with --record, the merged Rerun recording. Prints the metrics table.
 Exit status: 0 the mission is complete (every task done, or failed as uncoverable after
 failures, and the schedule validates); 1 it is not (timeout, deadlock, open tasks, invalid
 schedule); 2 bad input; 3 the deployment failed (discovery, a crashed world simulator,
-the wall-clock --timeout); 130 interrupted. Every process started is stopped and the
+the wall-clock --timeout); 130 interrupted. With --serve, SIGINT / SIGTERM end the mission
+(the results are written as usual; a second signal stops at once). Every process started is stopped and the
 Fast DDS shared-memory files are cleaned in every case.
 """
 
@@ -66,8 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="online planner spec of every UAV, NAME[:KEY=VALUE,...] (policy, greedy, "
                         "policy:strategy=sample,n_samples=5, ...), or auto = policy when a shipped policy "
                         "exists, else greedy (default auto)")
-    p.add_argument("--time-mode", choices=("lockstep", "free"), default="lockstep",
-                   help="lockstep: deterministic, reproduces 'hetuav simulate'; free: paced by wall time")
+    p.add_argument("--time-mode", choices=("lockstep", "free"),
+                   help="lockstep: deterministic, reproduces 'hetuav simulate'; free: paced by wall time "
+                        "(default lockstep; free with --serve)")
     p.add_argument("--time-scale", type=float, default=10.0, metavar="X",
                    help="free mode: simulation time units per wall second (default 10)")
     p.add_argument("--no-cct", action="store_true", help="switch the Cascaded Commitment Timeout off")
@@ -103,7 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "(started by hand; repeatable)")
     p.add_argument("--ros2-uavs", metavar="IDS",
                    help="--transport mixed: comma-separated ids of the UAVs on ROS 2 (default: the even ones)")
-    p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the whole run, s (default 900)")
+    p.add_argument("--serve", action="store_true",
+                   help="keep the swarm up after every task is done (the UAVs wait at their bases for tasks "
+                        "requested at run time: hetuav task add) until SIGINT / SIGTERM, then write the results; "
+                        "writes the endpoint file the tools find it by (docs/SERVE.md); no mission time limit")
+    p.add_argument("--endpoint", metavar="FILE",
+                   help="--serve: where the endpoint file goes (default $HETUAV_ENDPOINT, else "
+                        "$XDG_RUNTIME_DIR/hetuav/endpoint.json, else ~/.cache/hetuav/endpoint.json)")
+    p.add_argument("--timeout", type=float,
+                   help="wall-clock limit of the whole run, s (default 900; none with --serve)")
     p.add_argument("--discovery-timeout", type=float, default=120.0, help="seconds to wait for every node")
     p.add_argument("--decision-timeout", type=float, metavar="S",
                    help="seconds the world waits for a UAV's answer before it fails the UAV as unresponsive "
@@ -233,7 +244,15 @@ def main(argv=None) -> int:
 
     if (args.instance is None) == (args.scenario is None):
         raise Usage("give an INSTANCE file or --scenario (e.g. --scenario S2 --seed 0), not both")
-    check_options(timeout=args.timeout, discovery_timeout=args.discovery_timeout, death_grace=args.death_grace,
+    if args.endpoint and not args.serve:
+        raise Usage("--endpoint goes with --serve")
+    if args.time_mode is None:
+        args.time_mode = "free" if args.serve else "lockstep"
+    if args.timeout is None and not args.serve:
+        args.timeout = 900.0
+    if args.timeout is not None:
+        check_options(timeout=args.timeout)
+    check_options(discovery_timeout=args.discovery_timeout, death_grace=args.death_grace,
                   time_scale=args.time_scale, domain_id=args.domain_id, seed=args.seed,
                   instance_seed=args.instance_seed, kill_seed=args.kill_seed)
     instance = load_instance(args.instance) if args.instance else generate_scenario(
@@ -267,11 +286,21 @@ def main(argv=None) -> int:
           + (f" x{args.time_scale:g}" if args.time_mode == "free" else "")
           + (f", kills: {', '.join(f'uav_{k.uav}@{k.t:g}' for k in kills)}" if kills else ""), file=sys.stderr)
 
+    serving: list = []  # the swarm, once it serves: SIGINT / SIGTERM ask it to finish instead
+
     def on_term(signum, frame):
+        if serving and not serving[1:]:
+            serving.append(signum)  # a second signal stops at once
+            print(f"\n[{PROG}] {signal.Signals(signum).name}: ending the served mission (again to stop at once)",
+                  file=sys.stderr)
+            serving[0].request_stop()
+            return
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGHUP, on_term)
+    if args.serve:
+        signal.signal(signal.SIGINT, on_term)
     with Swarm(out, out / "instance.json", instance.n, run_id=run_id, seed=args.seed, planner=planner,
                sim_config=sim, perturbation=pert.to_dict(), time_mode=args.time_mode,
                time_scale=args.time_scale, kills=kills, record=str(record) if record else None,
@@ -279,8 +308,13 @@ def main(argv=None) -> int:
                discovery_timeout=args.discovery_timeout, decision_timeout=answer_timeout,
                death_grace=args.death_grace, transport=args.transport,
                zenoh_router=args.zenoh_router, zenoh_connect=args.zenoh_connect, ros2_uavs=ros2_uavs,
-               dds_discovery=args.dds_discovery, spawn=args.spawn) as swarm:
+               dds_discovery=args.dds_discovery, spawn=args.spawn, serve=args.serve,
+               endpoint=args.endpoint) as swarm:
         swarm.start()
+        if args.serve:
+            serving.append(swarm)
+            print(f"[{PROG}] serving run {run_id}: endpoint {swarm.endpoint_written}; "
+                  f"hetuav task add --position X,Y --requirement ... --duration D; Ctrl-C ends it", file=sys.stderr)
         try:
             result = swarm.wait(args.timeout)
         except TimeoutError as e:

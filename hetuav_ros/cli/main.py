@@ -8,7 +8,7 @@ from typing import Sequence
 
 from .. import __version__
 from ..core.errors import HetuavError, InputError, printable
-from . import gen, planners, show, simulate, train, validate
+from . import gen, planners, service, show, simulate, train, validate
 from .common import _FORMATTER, EXIT_INVALID, EXIT_USAGE, PROG, CliError, _Parser
 
 
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     from ..bench.cli import add_bench_parser
     add_bench_parser(sub)
     train.add_parser(sub)
+    service.add_parser(sub)
     parser.commands = dict(sub.choices)  # type: ignore[attr-defined]
     return parser
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -18,6 +19,9 @@ from ..core.model import Instance
 
 STATUS_PREFIX = "HETUAV_STATUS "
 """The world's progress lines on stdout (JSON after the prefix), read by the launch script."""
+STOP_SIGNAL = signal.SIGUSR1
+"""A served mission (``serve``) ends when the world gets this signal: it writes its results
+and exits (the launcher sends it on SIGINT / SIGTERM)."""
 
 
 @dataclass

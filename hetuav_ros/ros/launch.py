@@ -58,9 +58,13 @@ from typing import Any, Callable
 from ..core.atomic import write_text_atomic
 from ..core.errors import HetuavError, InputError
 from ..core.files import read_json
+from ..core.instance_io import load_instance
+from ..core.model import MAX_T_LIMIT
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
-from .common import STATUS_PREFIX
+from .common import STATUS_PREFIX, STOP_SIGNAL
+from .endpoint import Endpoint
+from .endpoint import default_path as default_endpoint_path
 from .forkserver import ForkServer, preload_for
 
 TRANSPORTS = ("ros2", "zenoh", "mixed")
@@ -204,7 +208,7 @@ class Swarm:
                  python: str = sys.executable, echo_status: bool = False, transport: str = "ros2",
                  zenoh_router: bool = False, zenoh_connect: list[str] = (), ros2_uavs: list[int] | None = None,
                  place: Callable[[str], Placement] | None = None, dds_discovery: str = "simple",
-                 spawn: str = "exec"):
+                 spawn: str = "exec", serve: bool = False, endpoint: str | os.PathLike | None = None):
         if transport not in TRANSPORTS:
             raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
         if spawn not in SPAWN:
@@ -242,6 +246,12 @@ class Swarm:
         self.python = python
         self.record, self.recording_id = record, recording_id
         self.echo_status = echo_status
+        self.serve = bool(serve)
+        self.endpoint_path = Path(endpoint) if endpoint else None
+        """Serve mode: where the endpoint file goes (``endpoint.default_path()`` when None)."""
+        self.endpoint_written: Path | None = None
+        if self.serve:  # no mission time limit (docs/SERVE.md); every node must agree (the digest)
+            sim_config = {**(sim_config or {}), "t_limit": MAX_T_LIMIT}
         common = {"run_id": run_id, "instance": str(self.instance_path), "seed": int(seed),
                   "planner": planner,
                   "sim_config": json.dumps(sim_config or {}), "recording_id": recording_id or "",
@@ -251,7 +261,7 @@ class Swarm:
                              "time_scale": float(time_scale), "output_dir": str(self.out.resolve()),
                              "discovery_timeout": float(discovery_timeout),
                              "decision_timeout": float(decision_timeout), "death_grace": float(death_grace),
-                             "status": True}
+                             "status": True, "serve": self.serve}
         self.world: subprocess.Popen | None = None
         self.uavs: dict[int, subprocess.Popen] = {}
         self.helpers: dict[str, subprocess.Popen] = {}
@@ -414,6 +424,8 @@ class Swarm:
                 extra += ["-p", f"record:={self.part(f'uav_{u}')}"]
             self.uavs[u] = self._spawn_node(f"uav_{u}", "uav", common, extra)
         self.started_s = time.monotonic() - t0
+        if self.serve:
+            self._write_endpoint()
         self._reader = threading.Thread(target=self._read_world, name="world-status", daemon=True)
         self._reader.start()
         zenoh = (f"Zenoh {'clients of ' if self.zenoh_router or self.zenoh_connect else 'peers, seed '}"
@@ -423,6 +435,42 @@ class Swarm:
         where = {"ros2": dds, "zenoh": zenoh,
                  "mixed": f"{dds} + {zenoh}, bridged"}[self.transport]
         log.info("started the world and %d UAV processes in %.2f s (%s)", self.n, self.started_s, where)
+
+    def endpoint(self) -> Endpoint:
+        """How a tool joins this swarm (``hetuav task``, ``hetuav fleet``): over ROS 2 unless the
+        world is on Zenoh (``mixed`` and ``zenoh``); a mixed swarm has both."""
+        world_on_zenoh = self.on_zenoh(WORLD)
+        connect, mode = [], "peer"
+        if world_on_zenoh:
+            connect = self.zenoh_connect or [self.zenoh_endpoint()]
+            mode = "client" if (self.zenoh_router or self.zenoh_connect) else "peer"
+        inst = load_instance(self.instance_path)
+        return Endpoint(run_id=self.run_id, transport="zenoh" if world_on_zenoh else "ros2", n=inst.n, p=inst.p,
+                        d=inst.d, dim=inst.dim, domain_id=self.domain_id if self.uses_dds() else None,
+                        discovery_server=self.discovery_server, zenoh_mode=mode, zenoh_connect=connect,
+                        pid=os.getpid(), output_dir=str(self.out.resolve()))
+
+    def _write_endpoint(self) -> None:
+        path = self.endpoint_path or default_endpoint_path()
+        self.endpoint().save(path)
+        self.endpoint_written = path
+        log.info("serving: endpoint file %s (run %s)", path, self.run_id)
+
+    def _remove_endpoint(self) -> None:
+        """Remove the endpoint file if it is still this swarm's (another may have replaced it)."""
+        path, self.endpoint_written = self.endpoint_written, None
+        if path is None:
+            return
+        try:
+            if Endpoint.load(path).run_id == self.run_id:
+                path.unlink()
+        except Exception as e:  # never in the way of stopping the processes
+            log.warning("could not remove the endpoint file %s: %s", path, e)
+
+    def request_stop(self) -> None:
+        """Serve mode: ask the world to end the mission and write its results (``roles.STOP_SIGNAL``)."""
+        if self.world is not None and self.world.poll() is None:
+            self.world.send_signal(STOP_SIGNAL)
 
     def _read_world(self) -> None:
         assert self.world is not None and self.world.stdout is not None
@@ -448,13 +496,15 @@ class Swarm:
             return dict(self.status)
 
     def wait(self, timeout: float) -> SwarmResult:
-        """Follow the mission to its end (kills on the way); ``timeout`` wall seconds in all."""
+        """Follow the mission to its end (kills on the way); ``timeout`` wall seconds in all
+        (None: no limit, serve mode's default)."""
         assert self.world is not None, "start() first"
-        check_options(timeout=timeout)
+        if timeout is not None:
+            check_options(timeout=timeout)
         t0 = time.monotonic()
         todo = list(self.kills)
         while self.world.poll() is None:
-            if time.monotonic() - t0 > timeout:
+            if timeout is not None and time.monotonic() - t0 > timeout:
                 raise TimeoutError(f"mission not over after {timeout:.0f} s wall (last status {self.latest_status()})")
             for name, helper in self.helpers.items():
                 if helper.poll() is not None:
@@ -532,5 +582,6 @@ class Swarm:
             self._reader.join(timeout=2)
         for f in self._files:
             f.close()
+        self._remove_endpoint()
         if self.uses_dds():
             clean_shm()

@@ -23,7 +23,7 @@ from ..core.validate import validate_schedule
 from ..planners.spec import format_spec, parse_spec, planner_from_spec
 from ..transport.base import TOPIC_WORLD, Transport
 from ..transport.dds import DEATH_GRACE_S
-from .common import STATUS_PREFIX, MissionSpec, parse_json_param, perturbation_from, run_loop, setup_logging
+from .common import STATUS_PREFIX, STOP_SIGNAL, MissionSpec, parse_json_param, perturbation_from, run_loop, setup_logging
 from .uav_agent import UavAgent
 from .world_agent import FREE, LOCKSTEP, WorldAgent
 
@@ -48,9 +48,6 @@ pacing needs a fine grain; lockstep is driven by the answers, ticks only time ou
 END_FLUSH_S = 2.0
 """Seconds the world waits at the end for every UAV to acknowledge the final state."""
 EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
-STOP_SIGNAL = signal.SIGUSR1
-"""A served mission (``serve``) ends when the world gets this signal: it writes its results
-and exits (the launcher sends it on SIGINT / SIGTERM)."""
 UAV_STATS_FORMAT = "hetuav.uav_stats"
 """The ``stats_file`` a UAV writes when its mission ends (``UavRole.write_stats``)."""
 

@@ -317,7 +317,8 @@ class WorldAgent(WorldDiscovery, WorldService):
         while True:
             self._take_events()
             now = self.tr.wall_time()
-            self._announce_tasks(now)
+            if self.mode == LOCKSTEP or self.clock_t >= sim.t:  # free mode: once the clock is there
+                self._announce_tasks(now)
             if sim.done and self.serve and not self.stop_requested:
                 if not self.idle:
                     self._enter_idle(now)
@@ -325,6 +326,7 @@ class WorldAgent(WorldDiscovery, WorldService):
                 self._publish_fleet(now)
                 return
             if sim.done:
+                self._announce_tasks(now)
                 self._finish()
                 return
             now = self.tr.wall_time()

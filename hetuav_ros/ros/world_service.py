@@ -65,6 +65,8 @@ class WorldService:
         self.fleet_wall = -math.inf
         self.service_counts = {"accepted": 0, "rejected": {}}
         self.tr.subscribe(TOPIC_REQUESTS, self.on_request)
+        for topic in (TOPIC_TASK_STATES, TOPIC_FLEET):
+            self.tr.advertise(topic)  # clients match before the first answer
 
     # ================================================================== requests
     def on_request(self, data: bytes) -> None:
@@ -212,9 +214,7 @@ class WorldService:
     def _enter_idle(self, now: float) -> None:
         """Serve mode: every task is over and every UAV home: wait for requests."""
         sim = self.sim
-        self.idle = True
-        self.anchor = (float(sim.t), now)  # free mode: the clock runs on from the end
-        self.clock_t = max(self.clock_t, float(sim.t))
+        self.idle = True  # free mode: the clock runs on (``_pace``), past the end
         self.published_instant = None
         self.log.info("busy period %d over at t=%.3f (makespan %.3f): idle, waiting for task requests",
                       len(sim.busy_periods), sim.t, sim.busy_periods[-1][1] - sim.busy_periods[-1][0])

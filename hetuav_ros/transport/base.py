@@ -78,6 +78,14 @@ class Transport(ABC):
         """Wall-clock seconds (Unix time: comparable between processes of one machine)."""
         return time.time()
 
+    def advertise(self, topic: str) -> None:
+        """Make ready to publish on ``topic`` now (so readers can match before the first message)."""
+
+    def subscribers(self, topic: str) -> int | None:
+        """How many readers this process's publisher on ``topic`` is matched with (``advertise``
+        first); None where the middleware cannot tell."""
+        return None
+
     def flush(self, topic: str, timeout: float) -> bool:
         """Wait up to ``timeout`` s until every subscriber acknowledged what was published on
         ``topic`` (before a process that published its last word exits). True when it did,

@@ -87,6 +87,12 @@ class RosTransport(Transport):
     def publish(self, topic: str, payload: bytes) -> None:
         self.publisher(topic).publish(String(data=payload.decode("utf-8")))
 
+    def advertise(self, topic: str) -> None:
+        self.publisher(topic)
+
+    def subscribers(self, topic: str) -> int | None:
+        return int(self.publisher(topic).get_subscription_count())
+
     def flush(self, topic: str, timeout: float) -> bool:
         pub = self._pubs.get(topic)
         if pub is None:

@@ -124,6 +124,12 @@ class ZenohTransport(Transport):
     def publish(self, topic: str, payload: bytes) -> None:
         self._publisher(self._key(topic)).put(payload)
 
+    def advertise(self, topic: str) -> None:
+        self._publisher(self._key(topic))
+
+    def subscribers(self, topic: str) -> int | None:
+        return int(bool(self._publisher(self._key(topic)).matching_status.matching))
+
     def subscribe(self, topic: str, on_message: OnMessage, match: str | None = None) -> None:
         inbox = self._inbox
         deliver = matching(on_message, match)   # filtered on the loop thread, like every callback
