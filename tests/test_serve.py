@@ -49,9 +49,9 @@ def mission(instance, **kw):
     return bus, world, uavs
 
 
-def spin(bus, world):
+def spin(bus, world, limit: int = 64):
     def spin_once(timeout: float) -> None:
-        bus.pump(limit=64)
+        bus.pump(limit=limit)
     return spin_once
 
 
@@ -221,3 +221,74 @@ def test_a_thousand_hostile_requests_change_nothing():
     assert summary["requests_accepted"] == 1
     assert sum(summary["requests_rejected"].values()) == 1000
     assert all(a.msgs.rejected.get("foreign_run", 0) == 0 for a in uavs)  # requests never reach the UAVs
+
+
+def test_a_requested_task_whose_coalition_loses_a_member_reopens():
+    """A member killed mid-execution interrupts the requested task (its survivors no longer
+    cover it): it is announced ``open`` again, and done later by others. Task k (A+B, 5 long)
+    runs from t0+3.54 to t0+8.54; task j (A, far) frees its UAV at t0+5.0, an instant at
+    which the world fails a member of k (as when it notices a dead node)."""
+    from hetuav_ros.core.model import Instance, UavType
+
+    types = (UavType((1, 0), (0.0, 0.0), 0.2, 3), UavType((0, 1), (1.0, 0.0), 0.2, 2))
+    inst = Instance(uav_types=types, tasks=(Task((0.5, 0.1), (1, 0), 1.0),))
+    bus, world, uavs = mission(inst)
+    client = Client(bus, inst)
+    stage = []
+
+    def on_round():
+        sim = world.sim
+        if world.idle and not stage:
+            stage.append("add")
+            client.send(request="k", op="add", position=[0.5, 0.5], requirement=[1, 1], duration=5.0)
+            client.send(request="j", op="add", position=[0.0, 0.9], requirement=[1, 0], duration=0.5)
+        elif stage == ["add"] and sim.inst.p == 3 and sim.task_status[1] == 2:  # k running
+            victim = sim.coalition[1][0]
+            stage.append(victim)
+            bus.kill(f"uav_{victim}")
+            world._uav_lost(victim, "killed by the test")
+        elif len(stage) == 2 and world.idle:
+            stage.append("stop")
+            world.stop()
+
+    drive(world, uavs, spin(bus, world, limit=1), on_round=on_round, max_wall=60)  # a look after each message
+    assert len(stage) == 3, stage
+    states = [a[0] for a in client.answers("k")]
+    assert states[:4] == ["accepted", "open", "running", "open"] and states[-2:] == ["running", "done"], states
+    sched = world.schedule
+    assert validate_schedule(inst, sched) == [] and sched.tasks[1].status == "done"
+    assert any(e.kind == "interrupt" and e.task == 1 for e in sched.events)
+
+
+def test_endpoint_files_are_checked(tmp_path):
+    from hetuav_ros.core.errors import InputError
+    from hetuav_ros.ros.endpoint import Endpoint
+
+    good = Endpoint(run_id="r1", transport="ros2", n=3, p=4, d=2, dim=2, domain_id=120)
+    good.save(tmp_path / "ep.json")
+    assert Endpoint.load(tmp_path / "ep.json") == good
+    for change, field in (({"transport": "dds"}, "transport"), ({"n": 0}, "n"), ({"domain_id": 999}, "domain_id"),
+                          ({"format": "x"}, "format"), ({"dim": 4}, "dim"), ({"run_id": ""}, "run_id")):
+        (tmp_path / "bad.json").write_text(json.dumps({**good.to_dict(), **change}))
+        with pytest.raises(InputError, match=field):
+            Endpoint.load(tmp_path / "bad.json")
+    with pytest.raises(InputError, match="no endpoint file"):
+        Endpoint.load(tmp_path / "none.json")
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--position", "0.5", "--requirement", "1,0", "--duration", "1"], "--position = [0.5]: expected 2 numbers"),
+    (["--position", "0.5,1.5", "--requirement", "1,0", "--duration", "1"], "--position"),
+    (["--position", "0.5,0.5", "--requirement", "1,0,1", "--duration", "1"], "--requirement"),
+    (["--position", "0.5,0.5", "--requirement", "0,0", "--duration", "1"], "--requirement"),
+    (["--position", "0.5,0.5", "--requirement", "1,x", "--duration", "1"], "--requirement = '1,x'"),
+    (["--position", "0.5,0.5", "--requirement", "1,0", "--duration", "-2"], "--duration"),
+])
+def test_the_cli_refuses_malformed_tasks_without_sending(tmp_path, capsys, args, message):
+    """Refused before any transport is opened: an endpoint whose swarm does not exist is enough."""
+    from hetuav_ros.cli.main import main
+    from hetuav_ros.ros.endpoint import Endpoint
+
+    Endpoint(run_id="r1", transport="ros2", n=3, p=4, d=2, dim=2, domain_id=120).save(tmp_path / "ep.json")
+    assert main(["task", "add", *args, "--endpoint", str(tmp_path / "ep.json")]) == 2
+    assert message in capsys.readouterr().err
