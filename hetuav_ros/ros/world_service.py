@@ -183,9 +183,13 @@ class WorldService:
                 run = sim.runs[j][-1]
                 self._task_state(run.start, "running", req, j)
                 t = run.end
+            if state == "open":  # appeared, or re-opened when its coalition broke up
+                t = float(sim.runs[j][-1].end) if sim.runs[j] else float(sim.appear_time[j])
+            elif state == "running":
+                t = float(sim.run_start[j])
             if req and state in ("done", "failed", "cancelled"):
                 self.request_log[req].update(state=state, t_done=t, wall_done=now)
-            self._task_state(float(sim.run_start[j]) if state == "running" else t, state, req, j)
+            self._task_state(t, state, req, j)
 
     def _task_state(self, t: float, state: str, request: str, task: int) -> None:
         self.task_seq += 1
