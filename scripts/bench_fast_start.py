@@ -28,10 +28,10 @@ from hetuav_ros.bench.machine import machine_line  # noqa: E402
 COLUMNS = [
     ("discovery (s)", lambda r: r.get("discovery_from_launch_s")),
     ("start-up CPU / UAV, median (s)", lambda r: (r.get("startup_cpu_per_uav_s") or {}).get("median")),
-    ("fork server CPU (s)", lambda r: (r.get("fork_server_cpu_s") or {}).get("at_discovery")),
+    ("fork server CPU (s)", lambda r: (r.get("fork_server_cpu_s") or {}).get("at_discovery") or None),
     ("RSS / UAV, median (MB)", lambda r: (r.get("uav_rss_mb") or {}).get("median")),
     ("PSS / UAV, median (MB)", lambda r: (r.get("uav_pss_mb") or {}).get("median")),
-    ("fork server PSS (MB)", lambda r: (r.get("fork_server_rss_pss_mb") or [None, None])[1]),
+    ("fork server PSS (MB)", lambda r: (r.get("fork_server_rss_pss_mb") or [None, None])[1] or None),
     ("free -> received p50 (ms)", lambda r: (r.get("latency_free_to_received_ms") or {}).get("median")),
     ("free -> received p99 (ms)", lambda r: (r.get("latency_free_to_received_ms") or {}).get("p99")),
     ("UDP datagrams to discovery (machine)", lambda r: r.get("udp_datagrams_to_discovery")),
@@ -106,7 +106,12 @@ def main() -> int:
     ap.add_argument("--no-bare", action="store_true", help="skip the bare rclpy processes")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "fork-server"))
     ap.add_argument("--work", default=str(ROOT / "out" / "bench_fast_start"), help="the missions' folders")
+    ap.add_argument("--render", metavar="JSON", help="run nothing: write the CSV, PNG and tables of a saved run")
     args = ap.parse_args()
+    if args.render:
+        report = json.loads(Path(args.render).read_text())
+        report["targets"] = targets(report["runs"])
+        return write(report, Path(args.out))
     labels = [t for t in args.transports.split(",") if t]
     spawns = [s for s in args.spawns.split(",") if s]
     for option, values, known in (("--transports", labels, MISSIONS), ("--spawns", spawns, SPAWNS)):
@@ -119,7 +124,10 @@ def main() -> int:
     report["host"] = {"cpus": os.cpu_count(), "python": sys.version.split()[0], "machine": platform.machine()}
     report["command"] = " ".join(["scripts/bench_fast_start.py", *sys.argv[1:]])
     report["targets"] = targets(report["runs"])
-    out = Path(args.out)
+    return write(report, Path(args.out))
+
+
+def write(report: dict, out: Path) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "fast_start.json").write_text(json.dumps(report, indent=2) + "\n")
     with open(out / "fast_start.csv", "w", newline="") as f:

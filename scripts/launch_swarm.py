@@ -95,10 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DDS discovery: simple = every participant meets every other (default); server = a Fast "
                         "DDS discovery server for this mission on 127.0.0.1, every node its client (experimental: "
                         "faster at 50 UAVs, but one UAV was sometimes never discovered; docs/ROS.md)")
-    p.add_argument("--spawn", choices=("exec", "fork"), default="exec",
-                   help="how UAV processes start: exec = python -m each (default); fork = forked from the "
-                        "mission's fork server, which has numpy, rclpy and the planners imported already "
-                        "(each UAV still its own process and DDS participant; docs/ROS.md, Fast start)")
+    p.add_argument("--spawn", choices=("exec", "fork"), default="fork",
+                   help="how UAV processes start: fork = forked from the mission's fork server, which has "
+                        "numpy, rclpy and the planners imported already, each UAV still its own process and "
+                        "DDS participant (default); exec = python -m each (docs/ROS.md, Fast start)")
     p.add_argument("--zenoh-router", action="store_true",
                    help="start a Zenoh router (on tcp/127.0.0.1) and run every Zenoh node as its client")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",

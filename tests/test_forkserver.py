@@ -127,11 +127,24 @@ def test_a_dead_server_refuses_to_spawn_and_its_orphans_are_reaped_by_the_launch
     assert not _zombies_of_this_process()
 
 
-def _mission(tmp_path, **options) -> Swarm:
+def _mission(tmp_path, spawn: str = "fork", **options) -> Swarm:
     inst = generate_scenario("S1", 2)
     save_instance(inst, tmp_path / "instance.json")
     return Swarm(tmp_path / "run", tmp_path / "instance.json", inst.n, run_id=uuid.uuid4().hex[:8], seed=2,
-                 transport="zenoh", spawn="fork", log_level="warning", **options)
+                 transport="zenoh", spawn=spawn, log_level="warning", **options)
+
+
+def test_fork_is_the_default_and_exec_still_runs_a_mission_with_a_kill(tmp_path):
+    inst = generate_scenario("S1", 2)
+    assert Swarm(tmp_path, tmp_path / "i.json", inst.n, run_id="x").spawn == "fork"
+    swarm = _mission(tmp_path, spawn="exec", kills=[Kill(1, 3.0)], time_mode="free", time_scale=4.0)
+    with swarm:
+        swarm.start()
+        assert FORK_SERVER not in swarm.helpers
+        assert all(_ppid(p.pid) == os.getpid() for p in swarm.uavs.values())  # exec'd by us
+        result = swarm.wait(120)
+    assert result.exit_code == 0 and result.uav_exit_codes[1] == -signal.SIGKILL
+    assert not processes_mentioning(str(tmp_path))
 
 
 def test_a_forked_swarm_kills_a_uav_by_its_pid_completes_and_leaves_nothing(tmp_path):

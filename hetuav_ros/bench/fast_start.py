@@ -151,6 +151,7 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
     last_cpu: dict[int, float] = {}
     last_threads: dict[int, dict] = {}
     server_cpu: dict[str, float] = {}
+    world_threads: dict[str, list[float]] = {}
     stop = threading.Event()
     t_running: list[float] = []
     t0 = time.monotonic()
@@ -172,6 +173,8 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
                     if m is not None:
                         old = peaks.get(u, [0, 0])
                         peaks[u] = [max(old[0], m[0]), max(old[1], m[1])]
+                if swarm.world is not None and swarm.world.poll() is None:
+                    world_threads.update(threads(swarm.world.pid))
                 server = swarm.helpers.get(FORK_SERVER)
                 if server is not None:
                     c, m = cpu_s(server.pid), memory_kb(server.pid)
@@ -184,7 +187,8 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
                     t_running.append(time.monotonic())
                     at_discovery.update(last_cpu)
                     threads_at_discovery.extend(last_threads.values())
-                    server_cpu["at_discovery"] = server_cpu.get("last", 0.0)
+                    if "last" in server_cpu:
+                        server_cpu["at_discovery"] = server_cpu["last"]
                     udp_at_discovery.append(udp_datagrams())
                 stop.wait(0.5)
 
@@ -209,11 +213,13 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
         "fork_server_cpu_s": {k: round(v, 2) for k, v in server_cpu.items()} or None,
         "uav_rss_mb": _stats([v[0] / mb for v in peaks.values()], 1),
         "uav_pss_mb": _stats([v[1] / mb for v in peaks.values()], 1),
-        "fork_server_rss_pss_mb": [round(server_peak[0] / mb, 1), round(server_peak[1] / mb, 1)] if server_cpu else None,
+        "fork_server_rss_pss_mb": ([round(server_peak[0] / mb, 1), round(server_peak[1] / mb, 1)]
+                                   if server_peak[0] else None),
         "udp_datagrams_to_discovery": (udp_at_discovery[0] - udp0 if udp_at_discovery and udp0 is not None
                                        and udp_at_discovery[0] is not None else None),
         "threads_at_discovery": _sum_threads(threads_at_discovery),
         "threads_at_end": _sum_threads(list(last_threads.values())),
+        "world_threads_at_end": _sum_threads([world_threads]),
         "latency_free_to_received_ms": dep.get("latency_free_to_received_ms"),
         "not_discovered": dep.get("not_discovered"), "failures_noticed": dep.get("failures_noticed"),
         "uav_exit_codes": {str(u): c for u, c in result.uav_exit_codes.items()},

@@ -132,7 +132,7 @@ def _set_cmdline(argv: list[str]) -> bool:
     return True
 
 
-def _child(request: dict, sock: socket.socket, pidfds: dict[int, int], after_fork) -> None:
+def _child(request: dict, sock: socket.socket, pidfds: dict[int, int], after_fork, server_pid: int) -> None:
     """In the forked child: become the UAV process, run its ``main()``, exit with its status."""
     code = 1
     try:
@@ -146,6 +146,8 @@ def _child(request: dict, sock: socket.socket, pidfds: dict[int, int], after_for
         signal.pthread_sigmask(signal.SIG_SETMASK, set())  # the server blocked SIGTERM for the fork
         os.setsid()
         _libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != server_pid:  # the server died before the line above: its signal is lost
+            os.kill(os.getpid(), signal.SIGTERM)
         name = request["spawn"].encode()[:15]
         _libc.prctl(PR_SET_NAME, ctypes.c_char_p(name), 0, 0, 0)
         argv = request["argv"]
@@ -271,6 +273,7 @@ def serve(sock: socket.socket, preload: list[str]) -> int:
                 try:
                     if hooks is not None:
                         hooks[0](sigset)
+                    server_pid = os.getpid()
                     try:
                         pid = os.fork()
                     except OSError as e:
@@ -279,7 +282,8 @@ def serve(sock: socket.socket, preload: list[str]) -> int:
                         _send(sock, {"error": name, "reason": f"fork failed: {e}"})
                         continue
                     if pid == 0:
-                        _child(request, sock, pidfds, None if hooks is None else (lambda: hooks[2](sigset)))
+                        _child(request, sock, pidfds, None if hooks is None else (lambda: hooks[2](sigset)),
+                               server_pid)
                     if hooks is not None:
                         hooks[1](sigset)
                     fd = os.pidfd_open(pid)

@@ -29,7 +29,8 @@ or SIGTERM) stops every process it started (SIGTERM, then SIGKILL), waits for th
 runs ``fastdds shm clean`` when DDS was used. Children also get SIGTERM if the launcher
 itself dies (Linux ``PR_SET_PDEATHSIG``).
 
-``spawn="fork"``: the UAV processes are forked from the mission's fork server
+``spawn="fork"`` (the default; ``"exec"``: ``python -m`` each): the UAV processes are forked
+from the mission's fork server
 (``ros/forkserver.py``: numpy, rclpy and the planners imported once) instead of exec'd; each
 is still its own process, node and DDS participant, with its real PID, its command line and
 its exit status. The server is one more helper (``fork_server``): its death ends the mission
@@ -70,8 +71,9 @@ from .forkserver import ForkServer, preload_for
 TRANSPORTS = ("ros2", "zenoh", "mixed")
 DDS_DISCOVERY = ("server", "simple")
 SPAWN = ("exec", "fork")
-"""How UAV processes start: ``exec`` (``python -m ...`` each) or ``fork`` (from the mission's fork
-server, ``ros/forkserver.py``; the world and the helpers are exec'd either way)."""
+"""How UAV processes start: ``fork`` (default: from the mission's fork server,
+``ros/forkserver.py``) or ``exec`` (``python -m ...`` each); the world and the helpers are
+exec'd either way. docs/ROS.md, "Fast start", has the measurements behind the default."""
 WORLD, ROUTER, BRIDGE, DISCOVERY = "world_sim", "zenoh_router", "bridge", "discovery_server"
 FORK_SERVER = "fork_server"
 """Process names besides ``uav_<id>`` (log files ``logs/<name>.log``)."""
@@ -208,7 +210,7 @@ class Swarm:
                  python: str = sys.executable, echo_status: bool = False, transport: str = "ros2",
                  zenoh_router: bool = False, zenoh_connect: list[str] = (), ros2_uavs: list[int] | None = None,
                  place: Callable[[str], Placement] | None = None, dds_discovery: str = "simple",
-                 spawn: str = "exec", serve: bool = False, endpoint: str | os.PathLike | None = None):
+                 spawn: str = "fork", serve: bool = False, endpoint: str | os.PathLike | None = None):
         if transport not in TRANSPORTS:
             raise InputError("--transport", transport, f"expected one of {', '.join(TRANSPORTS)}")
         if spawn not in SPAWN:
