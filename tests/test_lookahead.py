@@ -231,3 +231,34 @@ def test_a_decision_with_one_legal_action_plays_nothing_out():
     assert s.metrics["makespan"] == pytest.approx(16.0)
     # 4 decisions: 3 legal, 2 legal, then 1 and the way home (1 each): 3 + 2 play-outs
     assert s.outcome["decisions"] == 4 and planner.playouts == 5
+
+
+@pytest.mark.parametrize("scenario,seed,prior", [("S1", 3, "policy"), ("S2", 11, "policy"), ("S1", 5, "base")])
+def test_the_labelling_hook_leaves_every_decision_unchanged(scenario, seed, prior):
+    """observer + exact_costs (the expert labeller's settings) give the same schedule, and
+    each record's action is the search's argmin of (cost, finish, search order)."""
+    inst = generate_scenario(scenario, seed)
+    plain = run_episode(inst, LookaheadPlanner(prior=prior), seed=seed)
+    hooked = LookaheadPlanner(prior=prior)
+    records = []
+    hooked.observer = records.append
+    hooked.exact_costs = True
+    labelled = run_episode(inst, hooked, seed=seed)
+    assert without_planner(labelled) == without_planner(plain)
+    assert len(records) == labelled.outcome["decisions"]
+    searched = [r for r in records if r.candidates]
+    assert searched and any(len(set(r.costs)) > 1 for r in searched)
+    for r in records:
+        assert r.legal[r.action]
+        if not r.candidates:
+            continue
+        assert r.candidates[0] == r.base_action and all(np.isfinite(r.costs))
+        best = min(range(len(r.candidates)), key=lambda i: (r.costs[i], r.finishes[i], i))
+        assert r.candidates[best] == r.action
+    # the pruned search reports inf for the play-outs it cut, and still the same decisions
+    pruned = LookaheadPlanner(prior=prior)
+    cut = []
+    pruned.observer = cut.append
+    assert without_planner(run_episode(inst, pruned, seed=seed)) == without_planner(plain)
+    assert [r.action for r in cut] == [r.action for r in records]
+    assert any(not np.isfinite(c) for r in cut for c in r.costs)

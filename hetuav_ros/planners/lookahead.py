@@ -43,14 +43,20 @@ the measured best at the decision cost the project targets, docs/BENCHMARKS.md "
 State: every UAV's state (its policy LSTM state and window, its decision count) is kept per
 UAV id and read only at that UAV's decisions, so one planner object deciding for a whole
 fleet in-process decides exactly as one object per UAV node.
+
+Labelling hook (expert iteration, ``training/expert_label.py``): ``observer``, when set, is
+called once per decision with a ``SearchRecord`` (the candidates searched, their play-out
+costs, the choice); ``exact_costs = True`` switches the pruning of play-outs off so that
+every searched candidate's cost is its exact play-out cost, not infinity. Neither changes
+a decision (the pruning only cuts play-outs that cannot win; tested).
 """
 
 from __future__ import annotations
 
-import copy
 import math
 import time
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 
@@ -65,6 +71,30 @@ from .simple import EarliestStartPlanner, GreedyPlanner
 
 BASES = ("greedy", "earliest", "policy")
 PRIORS = ("base", "policy", "uniform")
+
+
+@dataclass(frozen=True)
+class SearchRecord:
+    """What one decision's search saw and did (for the ``observer`` hook)."""
+
+    uav: int
+    decision: int
+    """This UAV's decision index in the episode (0 = its first)."""
+    legal: np.ndarray
+    """(p+1,) bool: the view's decision mask."""
+    probs: np.ndarray | None
+    """(p+1,) the policy prior's probabilities (None without a policy)."""
+    base_action: int
+    candidates: tuple[int, ...]
+    """The actions played out, in search order (empty: one legal action, budget <= 1, or none
+    allowed by the model)."""
+    costs: tuple[float, ...]
+    """Play-out cost of each candidate (makespan + t_limit per undone task); inf where a
+    play-out was pruned (only with ``exact_costs`` False) or cut by ``time_limit``."""
+    finishes: tuple[float, ...]
+    """Sum of task completion times of each candidate's play-out (the first tie-break)."""
+    action: int
+    """The decision."""
 
 
 @register("lookahead")
@@ -98,6 +128,10 @@ class LookaheadPlanner(OnlinePlanner):
         """Decisions taken so far, per UAV id."""
         self.playouts = 0
         """Play-outs run in this episode (all UAVs)."""
+        self.observer: Callable[[SearchRecord], None] | None = None
+        """Called with each decision's ``SearchRecord`` (the labelling hook); None: nothing."""
+        self.exact_costs = False
+        """True: no pruning, every searched candidate's play-out runs to its end (same decisions)."""
 
     def settings(self) -> dict[str, Any]:
         s: dict[str, Any] = {"budget": self.budget, "base": self.base, "prior": self.prior}
@@ -127,10 +161,10 @@ class LookaheadPlanner(OnlinePlanner):
         probs = self._own_policy_step(view)
         legal = np.flatnonzero(view.mask)
         if legal.size == 1:
-            return int(legal[0])
+            return self._report(view, k, probs, int(legal[0]), [], [], int(legal[0]))
         base_action = self._base_action(view, probs)
         if self.budget <= 1:
-            return base_action
+            return self._report(view, k, probs, base_action, [], [], base_action)
         cands = self._candidates(view, legal, base_action, probs, k)[:self.budget]
         t_stop = None if self.time_limit is None else time.monotonic() + self.time_limit
         model = Simulator.from_view(view, self.config)
@@ -140,13 +174,26 @@ class LookaheadPlanner(OnlinePlanner):
         in_model = model.mask(u)
         cands = [a for a in cands if in_model[a]]
         best, best_key = base_action, None
+        keys: list[tuple[float, float]] = []
         for i, a in enumerate(cands):
             if i and t_stop is not None and time.monotonic() > t_stop:
                 break
-            key = (*self._playout(model, u, int(a), math.inf if best_key is None else best_key[0]), i)
+            bound = math.inf if best_key is None or self.exact_costs else best_key[0]
+            keys.append(self._playout(model, u, int(a), bound))
+            key = (*keys[-1], i)
             if best_key is None or key < best_key:
                 best, best_key = int(a), key
-        return best
+        return self._report(view, k, probs, base_action, cands[:len(keys)], keys, best)
+
+    def _report(self, view: UavView, k: int, probs: np.ndarray | None, base_action: int, cands: list[int],
+                keys: list[tuple[float, float]], action: int) -> int:
+        """Hand the decision to the ``observer`` (if any); return ``action``."""
+        if self.observer is not None:
+            self.observer(SearchRecord(int(view.uav), k, np.asarray(view.mask, dtype=bool).copy(),
+                                       None if probs is None else probs.copy(), int(base_action),
+                                       tuple(int(a) for a in cands), tuple(c for c, _ in keys),
+                                       tuple(f for _, f in keys), int(action)))
+        return action
 
     def _own_policy_step(self, view: UavView) -> np.ndarray | None:
         """Advance this UAV's own LSTM state and window (as the policy planner does at each of
