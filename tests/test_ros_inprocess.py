@@ -86,3 +86,46 @@ def test_dds_binds_loopback_only(ros):
     loopback = ("0100007F:",)  # 127.0.0.1 in /proc/net/udp's little-endian hex
     assert all(a.startswith(loopback) for a in addresses), f"DDS sockets off loopback: {addresses}"
     assert os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] == str(dds.profile_path())
+
+
+def test_task_requests_over_ros_in_one_process(ros):
+    """The request path over real DDS, every agent and a client on one executor: add (applied
+    when the fleet is idle, done), a duplicate and an uncoverable add and a cancel of a task
+    over, each rejected with its reason; the schedule validates and records the request."""
+    from hetuav_ros.core.config import SimConfig
+    from hetuav_ros.core.model import MAX_T_LIMIT
+    from hetuav_ros.ros.messages import Codec, TaskRequest
+    from hetuav_ros.transport.base import TOPIC_REQUESTS, TOPIC_TASK_STATES
+
+    make_transport, executor = ros
+    inst = generate_scenario("S1", 1)
+    world, uavs = build_agents(inst, make_transport, planner="greedy", config=SimConfig(t_limit=MAX_T_LIMIT),
+                               discovery_timeout=30, serve=True, run="ros-serve")
+    client = make_transport("client")
+    codec = Codec("ros-serve", inst.n, inst.p, inst.d, inst.dim)
+    answers = []
+    client.subscribe(TOPIC_TASK_STATES, lambda b: answers.append(codec.decode_task_state(b)))
+    client.advertise(TOPIC_REQUESTS)
+    sent = []
+    fleet = inst.uav_skills.sum(axis=0)
+
+    def on_round():
+        if world.idle and not sent and client.subscribers(TOPIC_REQUESTS):
+            sent.append(world.sim.t)
+            for r in (dict(request="a", op="add", position=[0.3, 0.3], requirement=[1] + [0] * (inst.d - 1),
+                           duration=1.0),
+                      dict(request="a", op="add", position=[0.6, 0.3], requirement=[1] * inst.d, duration=1.0),
+                      dict(request="u", op="add", position=[0.6, 0.3], requirement=(fleet + 1).tolist(), duration=1.0),
+                      dict(request="c", op="cancel", task=0)):
+                client.publish(TOPIC_REQUESTS, Codec.encode(TaskRequest(run="ros-serve", **r)))
+        elif sent and world.idle and world.sim.inst.p == inst.p + 1 and len(sent) == 1:
+            sent.append("stop")
+            world.stop()
+
+    drive(world, uavs, lambda timeout: executor.spin_once(timeout_sec=timeout), max_wall=90, on_round=on_round)
+    executor.spin_once(timeout_sec=0.2)
+    got = {(s.request, s.state, s.reason.split(":")[0]) for s in answers if s.request}
+    assert {("a", "accepted", ""), ("a", "done", ""), ("a", "rejected", "duplicate"), ("u", "rejected", "uncoverable"),
+            ("c", "rejected", "not_cancellable")} <= got, got
+    assert world.outcome == "success" and validate_schedule(inst, world.schedule) == []
+    assert [r["request"] for r in world.schedule.requested] == ["a"]
