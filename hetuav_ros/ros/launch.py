@@ -412,8 +412,9 @@ class Swarm:
         if self.record:
             world_params["record"] = self.part("world")
         self._start_helpers()
-        if self.spawn == "fork":
+        if self.spawn == "fork" and any(not self.place(f"uav_{u}").prefix for u in range(self.n)):
             # After the discovery server (its address is in the DDS environment), before the UAVs.
+            # A UAV placed with a command prefix (a network namespace) is exec'd under it.
             self.forks = ForkServer(self.python, self.logs, preload_for(self.transport), self._env(self.uses_dds()),
                                     preexec_fn=_pdeathsig).start()
             self.helpers[FORK_SERVER] = self.forks.process
