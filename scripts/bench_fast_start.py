@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hetuav_ros.bench.fast_start import MISSIONS, SPAWNS, run_all, targets  # noqa: E402
+from hetuav_ros.bench.fast_start import MISSIONS, SPAWNS, run_all, run_dds_costs, targets  # noqa: E402
 from hetuav_ros.bench.machine import machine_line  # noqa: E402
 
 COLUMNS = [
@@ -71,6 +71,20 @@ def thread_table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def dds_table(rows: list[dict]) -> str:
+    out = ["| bare processes | discovery (s) | UDP datagrams to discovery | UDP datagrams / s after | "
+           "dds.ev CPU / process / s after | dds.ev wake-ups / process / s | dds.udp wake-ups / process / s |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        st = r.get("steady") or {}
+        th = st.get("threads_per_s") or {}
+        ev, udp = th.get("dds.ev (timers)", {}), th.get("dds.udp (receive)", {})
+        out.append(f"| {r['n']}, {r['variant']} | {_fmt(r.get('discovery_from_launch_s'))} | "
+                   f"{_fmt(r.get('udp_datagrams_to_discovery'))} | {_fmt(st.get('udp_datagrams_per_s'))} | "
+                   f"{_fmt(ev.get('cpu_s'))} | {_fmt(ev.get('wakeups'))} | {_fmt(udp.get('wakeups'))} |")
+    return "\n".join(out)
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -107,7 +121,19 @@ def main() -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "results" / "fork-server"))
     ap.add_argument("--work", default=str(ROOT / "out" / "bench_fast_start"), help="the missions' folders")
     ap.add_argument("--render", metavar="JSON", help="run nothing: write the CSV, PNG and tables of a saved run")
+    ap.add_argument("--dds-costs", type=int, metavar="N",
+                    help="instead: N bare rclpy processes with and without a liveliness lease and extra endpoints "
+                         "(where DDS spends its time); writes dds_costs.json in --out")
     args = ap.parse_args()
+    if args.dds_costs:
+        rows = run_dds_costs(Path(args.work), args.dds_costs, log=lambda m: print(m, file=sys.stderr, flush=True))
+        report = {"machine": machine_line(), "command": " ".join(["scripts/bench_fast_start.py", *sys.argv[1:]]),
+                  "runs": rows}
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        (Path(args.out) / "dds_costs.json").write_text(json.dumps(report, indent=2) + "\n")
+        print(report["machine"])
+        print(dds_table(rows))
+        return 0
     if args.render:
         report = json.loads(Path(args.render).read_text())
         report["targets"] = targets(report["runs"])

@@ -231,10 +231,15 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
 BARE_TOPIC = "/hetuav_bare/hello"
 
 
-def bare_main(n: int, name: str) -> int:
+def bare_main(n: int, name: str, alive_lease: float = 0.0, extra_endpoints: int = 0) -> int:
     """One bare process: a lean rclpy node with one publisher and one subscription; prints
-    ``UP <cpu s>`` once the node exists and ``MET <cpu s>`` once it heard all ``n``."""
+    ``UP <cpu s>`` once the node exists and ``MET <cpu s>`` once it heard all ``n``.
+    ``alive_lease`` > 0: also a publisher with liveliness AUTOMATIC and that lease (what every
+    agent declares, ``transport/ros2.py``); ``extra_endpoints``: that many more publishers, each
+    on a topic of its own (more endpoints for discovery to exchange)."""
     import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import LivelinessPolicy
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
@@ -262,6 +267,13 @@ def bare_main(n: int, name: str) -> int:
     node.create_subscription(String, BARE_TOPIC, on_hello, qos)
     pub = node.create_publisher(String, BARE_TOPIC, qos)
     node.create_timer(0.2, lambda: pub.publish(String(data=name)))
+    if alive_lease > 0:
+        alive = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                           liveliness=LivelinessPolicy.AUTOMATIC,
+                           liveliness_lease_duration=Duration(seconds=alive_lease))
+        node.create_publisher(String, f"/hetuav_bare/alive/{name}", alive)
+    for k in range(extra_endpoints):
+        node.create_publisher(String, f"/hetuav_bare/extra_{k}", qos)
     executor = EventsExecutor()
     executor.add_node(node)
     stop = [False]
@@ -276,8 +288,10 @@ def bare_main(n: int, name: str) -> int:
     return 0
 
 
-def run_bare(out: Path, n: int, timeout: float = 120.0) -> dict[str, Any]:
-    """``n`` bare processes, exec'd at once on a fresh domain (loopback profile), measured."""
+def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0, extra_endpoints: int = 0,
+             steady_s: float = 0.0) -> dict[str, Any]:
+    """``n`` bare processes (``bare_main``), exec'd at once on a fresh domain (loopback profile),
+    measured; ``steady_s`` > 0: also the UDP datagrams per second over that long after discovery."""
     from ..transport.dds import clean_shm, dds_environment, pick_domain_id
 
     out.mkdir(parents=True, exist_ok=True)
@@ -290,7 +304,7 @@ def run_bare(out: Path, n: int, timeout: float = 120.0) -> dict[str, Any]:
             f = open(out / f"bare_{i}.log", "w+")
             files.append(f)
             procs.append(subprocess.Popen([sys.executable, "-m", "hetuav_ros.bench.fast_start", "bare", str(n),
-                                           f"bare_{i}"], stdout=f, stderr=subprocess.STDOUT,
+                                           f"bare_{i}", str(alive_lease), str(extra_endpoints)], stdout=f, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL, env=env, start_new_session=True))
         up: dict[int, float] = {}
         met: dict[int, float] = {}
@@ -317,10 +331,26 @@ def run_bare(out: Path, n: int, timeout: float = 120.0) -> dict[str, Any]:
                 if p.poll() is not None and i not in met:
                     raise RuntimeError(f"bare_{i} exited {p.returncode}: {text[-500:]}")
             select.select([], [], [], 0.25)
+        udp_met = udp_datagrams()
+        threads_met = _sum_threads([threads(p.pid) for p in procs])
+        steady = None
+        if steady_s > 0 and len(met) == n:
+            a, ta = udp_datagrams(), time.monotonic()
+            before = [threads(p.pid) for p in procs]
+            time.sleep(steady_s)
+            b, tb = udp_datagrams(), time.monotonic()
+            after = [threads(p.pid) for p in procs]
+            delta = [{k: [v[0] - x.get(k, [0, 0])[0], v[1] - x.get(k, [0, 0])[1]] for k, v in y.items()}
+                     for x, y in zip(before, after)]
+            steady = {"udp_datagrams_per_s": round((b - a) / (tb - ta)) if a is not None else None,
+                      "threads_per_s": {k: {"cpu_s": round(v["cpu_s"] / (tb - ta), 4),
+                                            "wakeups": round(v["wakeups"] / (tb - ta))}
+                                        for k, v in _sum_threads(delta).items()}}
         mb = 1024.0
         return {"n": n, "label": "bare", "spawn": "exec", "met": len(met),
+                "alive_lease_s": alive_lease, "extra_endpoints": extra_endpoints, "steady": steady,
                 "heard_least": min(heard.values(), default=0),
-                "udp_datagrams_to_discovery": None if udp0 is None else udp_datagrams() - udp0,
+                "udp_datagrams_to_discovery": None if udp0 is None else udp_met - udp0,
                 "discovery_of_those_that_met_s": round(max(t_met.values()), 2) if met else None,
                 "start_processes_s": None,
                 "discovery_from_launch_s": round(max(t_met.values()), 2) if len(met) == n else None,
@@ -328,7 +358,7 @@ def run_bare(out: Path, n: int, timeout: float = 120.0) -> dict[str, Any]:
                 "startup_cpu_per_uav_s": _stats(list(met.values())),
                 "uav_rss_mb": _stats([v[0] / mb for v in peaks.values()], 1),
                 "uav_pss_mb": _stats([v[1] / mb for v in peaks.values()], 1),
-                "threads_at_discovery": _sum_threads([threads(p.pid) for p in procs])}
+                "threads_at_discovery": threads_met}
     finally:
         for p in procs:
             if p.poll() is None:
@@ -370,6 +400,24 @@ def run_all(out: Path, scenarios: list[str], labels: list[str], spawns: list[str
     return {"wall_s": round(time.monotonic() - t0, 1), "runs": rows}
 
 
+DDS_VARIANTS = (("plain", 0.0, 0), ("+ liveliness lease 0.5 s", 0.5, 0), ("+ liveliness lease 2 s", 2.0, 0),
+                ("+ 6 endpoints", 0.0, 6))
+"""(label, liveliness lease s (0: none), extra endpoints) of the bare processes ``run_dds_costs`` compares."""
+
+
+def run_dds_costs(out: Path, n: int, steady_s: float = 5.0, log=print) -> list[dict[str, Any]]:
+    """Where DDS spends its time: ``n`` bare processes per ``DDS_VARIANTS`` entry, one after the
+    other: discovery, UDP datagrams to discovery and per second after it, CPU and wake-ups by thread."""
+    rows = []
+    for label, lease, extra in DDS_VARIANTS:
+        log(f"[fast_start] {n} bare rclpy processes, {label} ...")
+        row = run_bare(out / f"dds-{n}-{lease}-{extra}", n, alive_lease=lease, extra_endpoints=extra, steady_s=steady_s)
+        row["variant"] = label
+        rows.append(row)
+        log(json.dumps(row))
+    return rows
+
+
 def targets(rows: list[dict]) -> list[dict[str, Any]]:
     """The issue's targets, checked on the rows of one run."""
     def find(scenario, label, spawn):
@@ -404,7 +452,8 @@ def targets(rows: list[dict]) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 4 and sys.argv[1] == "bare":
-        sys.exit(bare_main(int(sys.argv[2]), sys.argv[3]))
+    if len(sys.argv) in (4, 6) and sys.argv[1] == "bare":
+        sys.exit(bare_main(int(sys.argv[2]), sys.argv[3], *((float(sys.argv[4]), int(sys.argv[5]))
+                                                            if len(sys.argv) == 6 else ())))
     sys.stderr.write("usage: python -m hetuav_ros.bench.fast_start bare N NAME  (scripts/bench_fast_start.py runs it)\n")
     sys.exit(2)
