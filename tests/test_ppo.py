@@ -312,6 +312,26 @@ def test_worker_processes_feed_the_learner():
     assert sum(e.decisions for e in eps) >= 50 and all(e.metrics["success_rate"] >= 0 for e in eps)
 
 
+def test_eta_reaches_every_episode_of_the_run():
+    """--eta (Equation 4, the wastage of a task not done) is the simulator's eta in the
+    training episodes and the validation episodes; the paper's 10 by default."""
+    assert ppo.TrainConfig().eta == 10.0 and ppo.TrainConfig().sim_config().eta == 10.0
+    cfg = small_cfg("--scenarios", "S1", "--eta", "5", "--envs-per-worker", "2", "--eval-episodes", "1")
+    assert cfg.eta == 5.0 and "eta" in cfg.given
+    m = ActorCritic(cfg.model_config())
+    pool = ppo.WorkerPool(cfg, m.cfg)
+    eps = pool.collect(model_weights(m), 20, -0.5)
+    pool.evaluate(model_weights(m), ppo.validation_episodes(cfg))
+    assert pool.local[None].sim_config.eta == 5.0 and pool.local["eval"].sim_config.eta == 5.0
+    for e in eps:  # the reward is -T - W with this W
+        n = len(e.sequences)
+        total = sum(d.reward for s in e.sequences for d in s)
+        R = -e.metrics["makespan"] - e.metrics["ability_wastage"]
+        np.testing.assert_allclose(total, n * R - 0.5 * e.metrics["rollbacks"], rtol=1e-9, atol=1e-9)
+    with pytest.raises(InputError, match="--eta"):
+        ppo.parse_args(["--eta", "-1"])
+
+
 @pytest.mark.parametrize("flags", [["--no-use-lstm"], ["--no-use-attention"], ["--no-cct"]])
 def test_ablations_train_from_the_same_command(flags):
     cfg = small_cfg("--scenarios", "S1", "--envs-per-worker", "2", *flags)

@@ -57,6 +57,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.generator import FLEETS, SCENARIOS, generate_scenario
 from ..core.testsets import TRAINING_SEED_LIMIT
@@ -103,6 +104,7 @@ class TrainConfig:
     penalty_end: float = _f(-0.1, "CCT rollback penalty it decays to")
     penalty_decay_updates: float = _f(200.0, "time constant of the exponential penalty decay, in updates")
     cct: bool = _f(True, "CCT on; False = the w/o CCT ablation")
+    eta: float = _f(10.0, "wastage of a task not done, in the reward's W (Equation 4; the simulator's SimConfig.eta)")
     use_lstm: bool = _f(True, "False = the w/o LSTM ablation")
     use_attention: bool = _f(True, "False = the w/o Attention ablation")
     d_model: int = _f(128, "embedding size d")
@@ -162,6 +164,10 @@ class TrainConfig:
         for name in ("buffer_size", "update_epochs", "minibatch_size", "seq_len", "envs_per_worker", "save_every"):
             if getattr(self, name) < 1:
                 raise InputError(f"--{name.replace('_', '-')}", getattr(self, name), "must be >= 1")
+        try:  # a bad simulator setting fails here, not in a worker
+            self.sim_config()
+        except InputError as e:
+            raise InputError("--" + e.field.removeprefix("sim."), e.value, e.reason) from None
         if not 0.0 <= self.bc_beta <= 1.0:
             raise InputError("--bc-beta", self.bc_beta, "a probability: must be in [0, 1]")
         if self.bc_updates > 0:
@@ -177,6 +183,10 @@ class TrainConfig:
         self.scenario_list, self.weight_list = sc, w
         self.num_updates = max(1, self.total_steps // self.buffer_size)
         return self
+
+    def sim_config(self) -> SimConfig:
+        """The simulator's rules of every training and validation episode."""
+        return SimConfig(cct=self.cct, eta=self.eta)
 
     def model_config(self) -> ModelConfig:
         return ModelConfig(d_model=self.d_model, n_heads=self.n_heads, ff_hidden=self.ff_hidden,
@@ -230,7 +240,8 @@ class WorkerPool:
                 parent, child = ctx.Pipe()
                 p = ctx.Process(target=worker_main, daemon=True,
                                 args=(child, model.to_dict(), list(cfg.scenario_list), list(cfg.weight_list),
-                                      cfg.seed * 1000 + k + 1, cfg.envs_per_worker, cfg.cct, cfg.fleet or None))
+                                      cfg.seed * 1000 + k + 1, cfg.envs_per_worker, cfg.cct, cfg.fleet or None,
+                                      cfg.eta))
                 p.start()
                 self.procs.append(p)
                 self.conns.append(parent)
@@ -241,7 +252,7 @@ class WorkerPool:
             if teacher not in self.local:
                 self.local[teacher] = RolloutWorker(self.model, self.cfg.scenario_list, self.cfg.weight_list,
                                                     self.cfg.seed * 1000 + 7 * len(self.local), self.cfg.envs_per_worker,
-                                                    self.cfg.cct, teacher, self.cfg.fleet or None)
+                                                    self.cfg.cct, teacher, self.cfg.fleet or None, self.cfg.eta)
             w = self.local[teacher]
             w.set_weights(weights)
             return w.collect(min_decisions, penalty, teacher_p=teacher_p)
@@ -261,7 +272,7 @@ class WorkerPool:
         if w is None:
             w = self.local["eval"] = RolloutWorker(self.model, self.cfg.scenario_list, self.cfg.weight_list, 0,
                                                    self.cfg.envs_per_worker, self.cfg.cct,
-                                                   fleet=self.cfg.fleet or None)
+                                                   fleet=self.cfg.fleet or None, eta=self.cfg.eta)
         w.set_weights(weights)
         return w.collect(0, 0.0, greedy=True, episodes=episodes)
 

@@ -85,7 +85,8 @@ class _Slot:
 
 class RolloutWorker:
     def __init__(self, model: ModelConfig, scenarios: list[str], weights: list[float], seed: int,
-                 envs: int = 8, cct: bool = True, teacher: str | None = None, fleet: str | None = None):
+                 envs: int = 8, cct: bool = True, teacher: str | None = None, fleet: str | None = None,
+                 eta: float = 10.0):
         self.model = model
         self.scenarios = list(scenarios)
         self.fleet = fleet
@@ -94,7 +95,8 @@ class RolloutWorker:
         self.weights = w / w.sum()
         self.rng = np.random.default_rng(seed)
         self.n_envs = int(envs)
-        self.sim_config = SimConfig(cct=bool(cct))
+        self.sim_config = SimConfig(cct=bool(cct), eta=float(eta))
+        """Rules of every episode: CCT on or off, and eta, the wastage of a task not done (reward W)."""
         self._envs: dict[str, HetuavEnv] = {}
         self.policy: NumpyPolicy | None = None
         self._fixed: list[tuple[str, int]] | None = None
@@ -233,7 +235,7 @@ def _logsumexp(x: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------- worker processes
 def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct: bool,
-                fleet: str | None = None) -> None:
+                fleet: str | None = None, eta: float = 10.0) -> None:
     """Body of a rollout worker process: receive (command, payload), answer over ``conn``.
 
     Commands: ("collect", (weights, min_decisions, penalty, teacher, teacher_p)) -> list[Episode];
@@ -254,7 +256,7 @@ def worker_main(conn, model: dict, scenarios, weights, seed: int, envs: int, cct
         w, min_decisions, penalty, teacher, teacher_p = payload
         if teacher not in workers:
             workers[teacher] = RolloutWorker(cfg, scenarios, weights, seed + 7 * len(workers), envs, cct, teacher,
-                                             fleet)
+                                             fleet, eta)
         wk = workers[teacher]
         wk.set_weights(w)
         try:
