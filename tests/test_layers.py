@@ -43,6 +43,8 @@ LAYERS = {
     "hetuav_ros.options": 5,
     "hetuav_ros.bench": 5,
     "hetuav_ros.training": 5,
+    "hetuav_ros.training.expert_data": 5,   # expert iteration: the look-ahead's labels on disk
+    "hetuav_ros.training.expert_label": 5,  # the labeller (look-ahead missions, worker processes)
     # 6: the command line, which dispatches to bench and training
     "hetuav_ros.cli": 6,
     "hetuav_ros.__main__": 6,
