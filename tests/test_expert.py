@@ -131,3 +131,40 @@ def test_bad_options_are_one_line():
         LabelConfig(seed_end=2_000_000).check()
     with pytest.raises(InputError, match="look-ahead"):
         make_labeller("greedy")
+
+
+def test_the_policy_target_puts_the_choice_first_and_nothing_off_the_candidates():
+    from hetuav_ros.training.expert_fit import policy_target
+    t = policy_target(np.array([3, 1, 4]), np.array([20.0, 19.5, 19.5]), 1, 6, 1.0, 0.5)
+    assert t.sum() == pytest.approx(1.0) and int(np.argmax(t)) == 1
+    assert t[0] == t[2] == t[5] == 0 and t[4] > t[3] > 0
+    assert policy_target(np.array([2]), np.array([9.0]), 2, 4, 1.0, 0.5).tolist() == [0, 0, 1, 0]
+
+
+def test_the_fit_reduces_the_loss_on_the_committed_sample_and_writes_a_policy_file(tmp_path):
+    pytest.importorskip("torch")
+    from hetuav_ros.training.expert_fit import FitConfig, fit
+    cfg = FitConfig(dataset=str(SAMPLE), run_dir=str(tmp_path), exp_name="fit", epochs=3, learning_rate=3e-4,
+                    held_out_every=4, progress=False)
+    run, rows = fit(cfg)
+    assert [r["epoch"] for r in rows] == [0, 1, 2, 3]
+    assert rows[-1]["train/ce"] < rows[1]["train/ce"] and rows[-1]["held/ce"] < rows[0]["held/ce"]
+    assert rows[0]["held/choices"] > 50
+    for name in ("checkpoint.npz", "policy.npz", "best.npz", "learning_curve.png", "progress.csv"):
+        assert (run / name).is_file()
+    pol = load_checkpoint(run / "policy.npz")      # the one policy file format: numpy inference reads it
+    NumpyPolicy.from_checkpoint(pol)
+    _, more = fit(FitConfig(**{**cfg.to_dict(), "epochs": 4, "resume": str(run / "checkpoint.npz")}))
+    assert [r["epoch"] for r in more] == [4]
+
+
+def test_a_fit_refuses_a_network_of_another_input_layout(tmp_path, policy_file):
+    pytest.importorskip("torch")
+    from hetuav_ros.training.expert_fit import FitConfig, fit
+    ds = tmp_path / "ds"
+    shutil.copytree(SAMPLE, ds)
+    m = json.loads((ds / "manifest.json").read_text())
+    m["layout"]["d_max"] = 5
+    (ds / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(InputError, match="input layout"):
+        fit(FitConfig(dataset=str(ds), run_dir=str(tmp_path), progress=False, init_from=str(policy_file)))

@@ -45,6 +45,7 @@ LAYERS = {
     "hetuav_ros.training": 5,
     "hetuav_ros.training.expert_data": 5,   # expert iteration: the look-ahead's labels on disk
     "hetuav_ros.training.expert_label": 5,  # the labeller (look-ahead missions, worker processes)
+    "hetuav_ros.training.expert_fit": 5,    # the fit on the dataset (torch)
     # 6: the command line, which dispatches to bench and training
     "hetuav_ros.cli": 6,
     "hetuav_ros.__main__": 6,
