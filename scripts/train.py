@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Train the policy with recurrent PPO: ``python scripts/train.py --help`` (same as ``hetuav train``).
+"""Train the policy with recurrent PPO: ``python scripts/train.py --help`` (same as ``hetuav train``);
+expert iteration: ``scripts/train.py expert-label --help``, ``scripts/train.py expert-fit --help``.
 
 Example (S1/S2 mix, imitation warm start, checkpoints in runs/s12/):
 
@@ -9,7 +10,7 @@ Example (S1/S2 mix, imitation warm start, checkpoints in runs/s12/):
 
 import sys
 
-from hetuav_ros.training.ppo import main
+from hetuav_ros.training.commands import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -46,6 +46,7 @@ LAYERS = {
     "hetuav_ros.training.expert_data": 5,   # expert iteration: the look-ahead's labels on disk
     "hetuav_ros.training.expert_label": 5,  # the labeller (look-ahead missions, worker processes)
     "hetuav_ros.training.expert_fit": 5,    # the fit on the dataset (torch)
+    "hetuav_ros.training.commands": 5,      # the trainer's command line: PPO, expert-label, expert-fit
     # 6: the command line, which dispatches to bench and training
     "hetuav_ros.cli": 6,
     "hetuav_ros.__main__": 6,
@@ -196,7 +197,8 @@ def test_the_graph_is_read():
     assert len(GRAPH) > 50
     assert "hetuav_ros.core.simulator" in GRAPH["hetuav_ros.planners.episode"]
     # a function-level import counts
-    assert "hetuav_ros.training.ppo" in GRAPH["hetuav_ros.cli.train"]
+    assert "hetuav_ros.training.commands" in GRAPH["hetuav_ros.cli.train"]
+    assert "hetuav_ros.training.ppo" in GRAPH["hetuav_ros.training.commands"]
 
 
 def test_every_module_has_a_layer():

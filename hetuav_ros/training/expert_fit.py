@@ -85,7 +85,7 @@ class FitConfig:
     reward_scale: float = _f(0.1, "value target: rewards x this (as the PPO trainer)")
     rollback_penalty: float = _f(-0.5, "value target: reward per CCT rollback (the trainer's starting penalty)")
     max_grad_norm: float = _f(100.0, "gradient clipping norm")
-    held_out_every: int = _f(10, "missions with seed % N == N-1 are held out (never fitted)")
+    held_out_every: int = _f(10, "missions with seed %% N == N-1 are held out (never fitted)")
     max_decisions: int = _f(0, "fit on the first this many training decisions (whole missions, manifest "
                                "order; 0 = all): the dataset-size curve")
     generations: str = _f("", "fit on these generations only, comma separated (default all)")

@@ -698,20 +698,8 @@ def train(cfg: TrainConfig) -> Path:
     return run
 
 
-SUBCOMMANDS = ("expert-label", "expert-fit")
-"""``scripts/train.py expert-label ...`` / ``expert-fit ...``: expert iteration (docs/POLICY.md)."""
-
-
 def main(argv: list[str] | None = None) -> int:
-    """Entry point for ``scripts/train.py`` and ``hetuav train``: 0 on success, 2 on bad input.
-    A first argument of ``SUBCOMMANDS`` hands the rest to expert iteration's labeller or fit."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] == "expert-label":
-        from .expert_label import main as label_main
-        return label_main(argv[1:])
-    if argv and argv[0] == "expert-fit":
-        from .expert_fit import main as fit_main
-        return fit_main(argv[1:])
+    """Entry point for ``scripts/train.py`` and ``hetuav train``: 0 on success, 2 on bad input."""
     try:
         cfg = parse_args(argv)
         run = train(cfg)
