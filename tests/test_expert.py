@@ -168,3 +168,17 @@ def test_a_fit_refuses_a_network_of_another_input_layout(tmp_path, policy_file):
     (ds / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(InputError, match="input layout"):
         fit(FitConfig(dataset=str(ds), run_dir=str(tmp_path), progress=False, init_from=str(policy_file)))
+
+
+def test_the_command_line_has_both_subcommands(capsys, tmp_path):
+    from hetuav_ros.training.commands import main
+    with pytest.raises(SystemExit) as e:
+        main(["expert-label", "--help"])
+    assert e.value.code == 0 and "--streams" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        main(["expert-fit", "--help"])
+    assert e.value.code == 0 and "--temperature" in capsys.readouterr().out
+    assert main(["expert-label", "--planner", "lookahead:time_limit=0.1", "--dataset", str(tmp_path / "x")]) == 2
+    assert "time_limit" in capsys.readouterr().err
+    assert main(["expert-fit", "--dataset", str(tmp_path / "none")]) == 2
+    assert "not an expert dataset" in capsys.readouterr().err

@@ -131,6 +131,8 @@ def make_labeller(planner: str, policy: str = "") -> LookaheadPlanner:
         raise InputError("--planner", format_spec(spec), "the labeller is the look-ahead: lookahead[:KEY=VALUE,...]")
     if "path" in spec.options:
         raise InputError("path", spec.options["path"], "give the policy file as --policy")
+    if "time_limit" in spec.options:
+        raise InputError("time_limit", spec.options["time_limit"], "labels must not depend on the machine's speed")
     options = {**spec.options, "path": policy or str(DEFAULT_POLICY)}
     la = planner_from_spec(replace(spec, options=options))
     if la.policy is None:
