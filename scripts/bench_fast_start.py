@@ -73,15 +73,23 @@ def thread_table(rows: list[dict]) -> str:
 
 def dds_table(rows: list[dict]) -> str:
     out = ["| bare processes | discovery (s) | UDP datagrams to discovery | UDP datagrams / s after | "
-           "dds.ev CPU / process / s after | dds.ev wake-ups / process / s | dds.udp wake-ups / process / s |",
-           "|---|---|---|---|---|---|---|"]
+           "dds.ev CPU / process / s after | dds.ev wake-ups / process / s | dds.udp wake-ups / process / s | "
+           "bare_0 CPU s / s (main, dds.*) | the others' CPU s / s each (main, dds.*) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+
+    def split(th: dict) -> str:
+        main = th.get("main (Python)", {}).get("cpu_s", 0.0)
+        dds = sum(v["cpu_s"] for k, v in th.items() if k.startswith("dds."))
+        return f"{main:.4f}, {dds:.4f}"
+
     for r in rows:
         st = r.get("steady") or {}
         th = st.get("threads_per_s") or {}
         ev, udp = th.get("dds.ev (timers)", {}), th.get("dds.udp (receive)", {})
         out.append(f"| {r['n']}, {r['variant']} | {_fmt(r.get('discovery_from_launch_s'))} | "
                    f"{_fmt(r.get('udp_datagrams_to_discovery'))} | {_fmt(st.get('udp_datagrams_per_s'))} | "
-                   f"{_fmt(ev.get('cpu_s'))} | {_fmt(ev.get('wakeups'))} | {_fmt(udp.get('wakeups'))} |")
+                   f"{_fmt(ev.get('cpu_s'))} | {_fmt(ev.get('wakeups'))} | {_fmt(udp.get('wakeups'))} | "
+                   f"{split(st.get('bare_0_threads_per_s') or {})} | {split(st.get('others_threads_per_s') or {})} |")
     return "\n".join(out)
 
 

@@ -231,12 +231,16 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
 BARE_TOPIC = "/hetuav_bare/hello"
 
 
-def bare_main(n: int, name: str, alive_lease: float = 0.0, extra_endpoints: int = 0) -> int:
+def bare_main(n: int, name: str, alive_lease: float = 0.0, extra_endpoints: int = 0, world: str = "") -> int:
     """One bare process: a lean rclpy node with one publisher and one subscription; prints
     ``UP <cpu s>`` once the node exists and ``MET <cpu s>`` once it heard all ``n``.
     ``alive_lease`` > 0: also a publisher with liveliness AUTOMATIC and that lease (what every
     agent declares, ``transport/ros2.py``); ``extra_endpoints``: that many more publishers, each
-    on a topic of its own (more endpoints for discovery to exchange)."""
+    on a topic of its own (more endpoints for discovery to exchange). ``world``: ``filter`` or
+    ``python``: ``bare_0`` also publishes 50 world states a second, each addressed to one other
+    process (the world's pattern, ``messages.world_filter``), and every other process takes
+    them in through a DDS content filter on its own id, or unfiltered with the same test in
+    Python (what the transport falls back to)."""
     import rclpy
     from rclpy.duration import Duration
     from rclpy.qos import LivelinessPolicy
@@ -274,6 +278,37 @@ def bare_main(n: int, name: str, alive_lease: float = 0.0, extra_endpoints: int 
         node.create_publisher(String, f"/hetuav_bare/alive/{name}", alive)
     for k in range(extra_endpoints):
         node.create_publisher(String, f"/hetuav_bare/extra_{k}", qos)
+    me = int(name.rsplit("_", 1)[1])
+    got = [0]
+    if world and me == 0:
+        from ..ros.messages import WORLD_SCHEMA
+
+        world_pub = node.create_publisher(String, "/hetuav_bare/world", qos)
+        sent = [0]
+
+        def send() -> None:
+            sent[0] += 1
+            to = 1 + sent[0] % max(1, n - 1)
+            world_pub.publish(String(data='{"schema":"' + WORLD_SCHEMA + '","to":"|' + str(to) + '|","t":0,'
+                                     + '"pad":"' + "x" * 300 + '"}'))
+
+        node.create_timer(0.02, send)
+    elif world:
+        import re
+
+        from rclpy.subscription import ContentFilterOptions
+
+        from ..ros.messages import Codec
+
+        pattern = Codec.world_filter(me)
+        if world == "filter":
+            options = ContentFilterOptions(filter_expression="data MATCH %0", expression_parameters=[f"'{pattern}'"])
+            node.create_subscription(String, "/hetuav_bare/world", lambda m: got.__setitem__(0, got[0] + 1), qos,
+                                     content_filter_options=options)
+        else:
+            rx = re.compile(pattern)
+            node.create_subscription(String, "/hetuav_bare/world",
+                                     lambda m: rx.fullmatch(m.data) and got.__setitem__(0, got[0] + 1), qos)
     executor = EventsExecutor()
     executor.add_node(node)
     stop = [False]
@@ -282,6 +317,7 @@ def bare_main(n: int, name: str, alive_lease: float = 0.0, extra_endpoints: int 
         while not stop[0]:
             executor.spin_once(timeout_sec=0.1)
     finally:
+        print(f"GOT {got[0]}", flush=True)  # world states taken in (``world``)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
@@ -289,7 +325,7 @@ def bare_main(n: int, name: str, alive_lease: float = 0.0, extra_endpoints: int 
 
 
 def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0, extra_endpoints: int = 0,
-             steady_s: float = 0.0) -> dict[str, Any]:
+             steady_s: float = 0.0, world: str = "") -> dict[str, Any]:
     """``n`` bare processes (``bare_main``), exec'd at once on a fresh domain (loopback profile),
     measured; ``steady_s`` > 0: also the UDP datagrams per second over that long after discovery."""
     from ..transport.dds import clean_shm, dds_environment, pick_domain_id
@@ -304,7 +340,8 @@ def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0
             f = open(out / f"bare_{i}.log", "w+")
             files.append(f)
             procs.append(subprocess.Popen([sys.executable, "-m", "hetuav_ros.bench.fast_start", "bare", str(n),
-                                           f"bare_{i}", str(alive_lease), str(extra_endpoints)], stdout=f, stderr=subprocess.STDOUT,
+                                           f"bare_{i}", str(alive_lease), str(extra_endpoints), world or "-"],
+                                          stdout=f, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL, env=env, start_new_session=True))
         up: dict[int, float] = {}
         met: dict[int, float] = {}
@@ -342,13 +379,18 @@ def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0
             after = [threads(p.pid) for p in procs]
             delta = [{k: [v[0] - x.get(k, [0, 0])[0], v[1] - x.get(k, [0, 0])[1]] for k, v in y.items()}
                      for x, y in zip(before, after)]
+
+            def per_s(d: list[dict]) -> dict[str, dict[str, float]]:
+                return {k: {"cpu_s": round(v["cpu_s"] / (tb - ta), 4), "wakeups": round(v["wakeups"] / (tb - ta))}
+                        for k, v in _sum_threads(d).items()}
+
             steady = {"udp_datagrams_per_s": round((b - a) / (tb - ta)) if a is not None else None,
-                      "threads_per_s": {k: {"cpu_s": round(v["cpu_s"] / (tb - ta), 4),
-                                            "wakeups": round(v["wakeups"] / (tb - ta))}
-                                        for k, v in _sum_threads(delta).items()}}
+                      "threads_per_s": per_s(delta), "bare_0_threads_per_s": per_s(delta[:1]),
+                      "others_threads_per_s": per_s(delta[1:])}
         mb = 1024.0
         return {"n": n, "label": "bare", "spawn": "exec", "met": len(met),
-                "alive_lease_s": alive_lease, "extra_endpoints": extra_endpoints, "steady": steady,
+                "alive_lease_s": alive_lease, "extra_endpoints": extra_endpoints, "world": world or None,
+                "steady": steady,
                 "heard_least": min(heard.values(), default=0),
                 "udp_datagrams_to_discovery": None if udp0 is None else udp_met - udp0,
                 "discovery_of_those_that_met_s": round(max(t_met.values()), 2) if met else None,
@@ -400,18 +442,22 @@ def run_all(out: Path, scenarios: list[str], labels: list[str], spawns: list[str
     return {"wall_s": round(time.monotonic() - t0, 1), "runs": rows}
 
 
-DDS_VARIANTS = (("plain", 0.0, 0), ("+ liveliness lease 0.5 s", 0.5, 0), ("+ liveliness lease 2 s", 2.0, 0),
-                ("+ 6 endpoints", 0.0, 6))
-"""(label, liveliness lease s (0: none), extra endpoints) of the bare processes ``run_dds_costs`` compares."""
+DDS_VARIANTS = (("plain", 0.0, 0, ""), ("+ liveliness lease 0.5 s", 0.5, 0, ""),
+                ("+ liveliness lease 2 s", 2.0, 0, ""), ("+ 6 endpoints", 0.0, 6, ""),
+                ("+ world states, DDS content filter", 0.0, 0, "filter"),
+                ("+ world states, filtered in Python", 0.0, 0, "python"))
+"""(label, liveliness lease s (0: none), extra endpoints, world states (``bare_main``)) of the
+bare processes ``run_dds_costs`` compares."""
 
 
-def run_dds_costs(out: Path, n: int, steady_s: float = 5.0, log=print) -> list[dict[str, Any]]:
+def run_dds_costs(out: Path, n: int, steady_s: float = 5.0, log=print, variants=None) -> list[dict[str, Any]]:
     """Where DDS spends its time: ``n`` bare processes per ``DDS_VARIANTS`` entry, one after the
     other: discovery, UDP datagrams to discovery and per second after it, CPU and wake-ups by thread."""
     rows = []
-    for label, lease, extra in DDS_VARIANTS:
+    for label, lease, extra, world in variants or DDS_VARIANTS:
         log(f"[fast_start] {n} bare rclpy processes, {label} ...")
-        row = run_bare(out / f"dds-{n}-{lease}-{extra}", n, alive_lease=lease, extra_endpoints=extra, steady_s=steady_s)
+        row = run_bare(out / f"dds-{n}-{lease}-{extra}-{world}", n, alive_lease=lease, extra_endpoints=extra,
+                       steady_s=steady_s, world=world)
         row["variant"] = label
         rows.append(row)
         log(json.dumps(row))
@@ -452,8 +498,9 @@ def targets(rows: list[dict]) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) in (4, 6) and sys.argv[1] == "bare":
-        sys.exit(bare_main(int(sys.argv[2]), sys.argv[3], *((float(sys.argv[4]), int(sys.argv[5]))
-                                                            if len(sys.argv) == 6 else ())))
+    if len(sys.argv) in (4, 7) and sys.argv[1] == "bare":
+        sys.exit(bare_main(int(sys.argv[2]), sys.argv[3], *((float(sys.argv[4]), int(sys.argv[5]),
+                                                             "" if sys.argv[6] == "-" else sys.argv[6])
+                                                            if len(sys.argv) == 7 else ())))
     sys.stderr.write("usage: python -m hetuav_ros.bench.fast_start bare N NAME  (scripts/bench_fast_start.py runs it)\n")
     sys.exit(2)
