@@ -4,6 +4,8 @@
     # CCT alpha or beta of the simulator, at inference with the shipped policy, S1-S4:
     .venv/bin/python scripts/bench_sensitivity.py sim --param alpha --values 0.5,1,1.5,2,3 \\
         --out docs/results/sensitivity/cct_alpha
+    # the table and plot again from the JSON file:
+    .venv/bin/python scripts/bench_sensitivity.py report --out docs/results/sensitivity/cct_alpha --label "CCT alpha"
     # the observation window L at inference (same weights):
     .venv/bin/python scripts/bench_sensitivity.py window --values 3,6,9 --out docs/results/sensitivity/window
     # a training setting: one trained policy per value (scripts/train_sensitivity.sh trains them):
@@ -63,7 +65,16 @@ def main(argv=None) -> int:
     t.add_argument("--reference", type=float, required=True, help="the default value (differences are to it)")
     t.add_argument("--run", type=_run, action="append", required=True, help="VALUE=POLICY_FILE, repeated")
     t.add_argument("--scenario", default="S1")
+    r = sub.add_parser("report", help="the table and plot again from <out>.json (nothing is run)")
+    r.add_argument("--out", required=True, help="output stem: reads <out>.json, writes <out>.md, <out>.png")
+    r.add_argument("--label", default=None, help="the parameter's name in the table and plot")
+    r.add_argument("--note", default="", help="a line written under the table")
     args = ap.parse_args(argv)
+    if args.kind == "report":
+        res = sensitivity.load(Path(args.out).with_suffix(".json"))
+        sensitivity.write_report(res, args.out, args.label, args.note)
+        print(sensitivity.markdown(res, args.label))
+        return 0
     if not 1 <= args.instances <= 50:
         ap.error(f"--instances {args.instances}: must be in 1..50")
     json_path = Path(args.out).with_suffix(".json")

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The training side of the sensitivity study of paper section 5.2 (Tables 1, 3, 4), on S1 as the paper.
 #
-#   bash scripts/train_sensitivity.sh [UPDATES]        # default 8 PPO updates per run
+#   bash scripts/train_sensitivity.sh [UPDATES]        # default 5 PPO updates per run
 #
 # One run per value, each by the same command: from the shipped policy (policies/hetuav_policy.npz,
 # trained at the default values), UPDATES PPO updates of >= 2048 decisions on S1 with the paper's
@@ -23,7 +23,7 @@
 # checkpoint; results already in a JSON file are not evaluated again).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-UPDATES="${1:-8}"
+UPDATES="${1:-5}"
 [ "${HETUAV_NO_SETUP:-}" = 1 ] || bash scripts/setup_env.sh policy >/dev/null
 PY=.venv/bin/python
 RES=docs/results/sensitivity

@@ -18,7 +18,8 @@ A result file (JSON) holds every instance's metrics per (value, scenario[, train
 so the paired differences below can be recomputed; cells already in the file are not run
 again (a sweep resumes). ``summary_rows`` gives per cell the mean and std over instances and
 the paired difference of the mean makespan to the reference value's cell on the same
-instances (mean and standard error, in % of the reference mean). Every schedule is validated.
+instances (mean and 95 % half-width 1.96 s.e., in % of the reference mean). Every schedule is
+validated; an invalid one is kept, flagged and counted.
 """
 
 from __future__ import annotations
@@ -173,13 +174,13 @@ def summary_rows(res: dict[str, Any]) -> list[dict[str, Any]]:
         row = {"scenario": c["scenario"], "value": c["value"], "train_seed": c.get("train_seed"),
                "instances": len(c["metrics"]), "invalid": sum(1 for x in c["metrics"] if x.get("invalid")),
                **{f"{k}_mean": float(v.mean()) for k, v in m.items()},
-               **{f"{k}_std": float(v.std()) for k, v in m.items()}, "diff_pct": None, "diff_se_pct": None,
+               **{f"{k}_std": float(v.std()) for k, v in m.items()}, "diff_pct": None, "diff_ci_pct": None,
                "reference_seed": None}
         if ref is not None and ref is not c and len(ref["metrics"]) == len(c["metrics"]):
             r = np.array([x["makespan"] for x in ref["metrics"]])
             d = (m["makespan"] - r) / r.mean() * 100.0
             row["diff_pct"] = float(d.mean())
-            row["diff_se_pct"] = float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else None
+            row["diff_ci_pct"] = float(1.96 * d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else None
             row["reference_seed"] = ref.get("train_seed")
         rows.append(row)
     return rows
@@ -190,7 +191,7 @@ def markdown(res: dict[str, Any], label: str | None = None) -> str:
     label = label or res["param"]
     seeds = res["kind"] == "trained"
     head = (f"| scenario | {label} |" + (" training seed |" if seeds else "") +
-            " makespan (mean ± std) | vs reference (paired, ± s.e.) | success | rollbacks | waiting time per UAV |"
+            " makespan (mean ± std) | vs reference (paired, ± 95 %) | success | rollbacks | waiting time per UAV |"
             + (" invalid schedules |" if any(x.get("invalid") for c in res["cells"] for x in c["metrics"]) else ""))
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in summary_rows(res):
@@ -198,7 +199,7 @@ def markdown(res: dict[str, Any], label: str | None = None) -> str:
         if r["diff_pct"] is None:
             diff = "reference" if is_ref else "-"
         else:
-            se = f" ± {r['diff_se_pct']:.1f}" if r["diff_se_pct"] is not None else ""
+            se = f" ± {r['diff_ci_pct']:.1f}" if r["diff_ci_pct"] is not None else ""
             diff = f"{r['diff_pct']:+.1f} %{se}"
             if is_ref:
                 diff += f" (vs seed {r['reference_seed']})"
@@ -251,6 +252,11 @@ def plot(res: dict[str, Any], png: str | Path, label: str | None = None, title: 
             fig.savefig(tmp, dpi=90)
     finally:
         plt.close(fig)
+
+
+def load(path: str | Path) -> dict[str, Any]:
+    """A result file written by one of the sweeps."""
+    return json.loads(Path(path).read_text())
 
 
 def write_report(res: dict[str, Any], stem: str | Path, label: str | None = None, note: str = "") -> None:
