@@ -283,8 +283,14 @@ def label(cfg: LabelConfig) -> dict[str, Any]:
 
     def flush() -> None:
         if buffered:
-            ds.append(buffered, gen)
-            buffered.clear()
+            # Ctrl-C / SIGTERM wait until the shard and the manifest are written and the
+            # buffer is empty: an interrupted append could store the same missions twice
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+            try:
+                ds.append(buffered, gen)
+                buffered.clear()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
     old_term = signal.signal(signal.SIGTERM, _on_term)
     pool = None
