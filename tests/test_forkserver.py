@@ -101,6 +101,7 @@ def test_the_server_forks_with_no_thread_but_lttngs_listeners(tmp_path):
         lttng = subprocess.run(["grep", "-c", "liblttng-ust-[0-9a-f]*\\.so", f"/proc/{fs.process.pid}/maps"],
                                capture_output=True, text=True).stdout.strip() not in ("", "0")
         assert len(fs.info["native_threads"]) == 1 + (2 if lttng else 0), fs.info
+        assert fs.info["lttng_fork_hooks"] == lttng  # the fork goes through LTTng-UST's own hooks
         assert "rclpy" in fs.info["preloaded"] and "zenoh" in fs.info["preloaded"]
     finally:
         fs.close()

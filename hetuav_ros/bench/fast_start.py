@@ -347,6 +347,7 @@ def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0
         met: dict[int, float] = {}
         t_met: dict[int, float] = {}
         heard: dict[int, int] = {}
+        crashed: dict[int, int] = {}
         peaks: dict[int, list[int]] = {}
         while len(met) < n and time.monotonic() - t0 < timeout:
             for i, p in enumerate(procs):
@@ -366,7 +367,9 @@ def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0
                         met[i] = float(line.split()[1])
                         t_met[i] = time.monotonic() - t0
                 if p.poll() is not None and i not in met:
-                    raise RuntimeError(f"bare_{i} exited {p.returncode}: {text[-500:]}")
+                    crashed[i] = p.returncode  # e.g. -11: Fast DDS died under the load; the rest cannot meet
+            if crashed:
+                break
             select.select([], [], [], 0.25)
         udp_met = udp_datagrams()
         threads_met = _sum_threads([threads(p.pid) for p in procs])
@@ -389,6 +392,7 @@ def run_bare(out: Path, n: int, timeout: float = 120.0, alive_lease: float = 0.0
                       "others_threads_per_s": per_s(delta[1:])}
         mb = 1024.0
         return {"n": n, "label": "bare", "spawn": "exec", "met": len(met),
+                "crashed": {f"bare_{i}": c for i, c in crashed.items()} or None,
                 "alive_lease_s": alive_lease, "extra_endpoints": extra_endpoints, "world": world or None,
                 "steady": steady,
                 "heard_least": min(heard.values(), default=0),

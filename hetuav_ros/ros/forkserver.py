@@ -101,12 +101,18 @@ class _Stop(Exception):
 
 
 def _lttng_fork_hooks() -> tuple[Any, Any, Any] | None:
-    """LTTng-UST's fork hooks when the library is loaded (rclpy's C extension links it)."""
-    try:
-        lib = ctypes.CDLL(None)
-        return lib.ust_before_fork, lib.ust_after_fork_parent, lib.ust_after_fork_child
-    except AttributeError:
-        return None
+    """LTTng-UST's fork hooks when the library is loaded (rclpy's C extension links it, privately:
+    found by its path in ``/proc/self/maps`` and opened without loading it again)."""
+    maps = {line.split()[-1] for line in Path("/proc/self/maps").read_text().splitlines() if "/" in line}
+    paths = sorted(p for p in maps
+                   if Path(p).name.startswith("liblttng-ust") and ".so" in p and "tracepoint" not in Path(p).name)
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+            return lib.ust_before_fork, lib.ust_after_fork_parent, lib.ust_after_fork_child
+        except (OSError, AttributeError):
+            continue
+    return None
 
 
 def native_threads() -> list[str]:
@@ -217,7 +223,7 @@ def serve(sock: socket.socket, preload: list[str]) -> int:
     signal.signal(signal.SIGINT, stop)
     gc.collect()
     gc.freeze()
-    _send(sock, {"ready": True, "pid": os.getpid(), "preloaded": preload,
+    _send(sock, {"ready": True, "pid": os.getpid(), "preloaded": preload, "lttng_fork_hooks": hooks is not None,
                  "python_threads": __import__("threading").active_count(), "native_threads": native_threads()})
     sigset = ctypes.create_string_buffer(128)  # a sigset_t, for LTTng-UST's fork hooks
     connected = True
