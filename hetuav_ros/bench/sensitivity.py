@@ -212,8 +212,10 @@ def markdown(res: dict[str, Any], label: str | None = None) -> str:
 
 
 def plot(res: dict[str, Any], png: str | Path, label: str | None = None, title: str = "") -> None:
-    """Mean makespan against the value, one panel per scenario; error bars: std over instances
-    (wide) and the standard error of the mean (narrow, capped). Training seeds side by side."""
+    """One column per scenario. Top: mean makespan against the value, error bars the std over
+    instances (wide, light) and the standard error of the mean (capped). Bottom: the paired
+    difference to the reference value on the same instances, in %, ± 95 %. Training seeds side
+    by side."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -221,31 +223,40 @@ def plot(res: dict[str, Any], png: str | Path, label: str | None = None, title: 
 
     rows = summary_rows(res)
     scenarios = sorted({r["scenario"] for r in rows})
-    fig, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 3.6), squeeze=False)
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(4.2 * len(scenarios), 6.2), squeeze=False,
+                             sharex="col", gridspec_kw={"height_ratios": [3, 2]})
     values = sorted({r["value"] for r in rows})
     span = (max(values) - min(values)) or 1.0
-    for ax, sc in zip(axes[0], scenarios):
+    for col, sc in enumerate(scenarios):
+        top, bottom = axes[0][col], axes[1][col]
         rs = [r for r in rows if r["scenario"] == sc]
         seeds = sorted({r["train_seed"] for r in rs}, key=lambda s: (s is None, s))
         for j, s in enumerate(seeds):
             pts = sorted((r for r in rs if r["train_seed"] == s), key=lambda r: r["value"])
-            off = (j - (len(seeds) - 1) / 2) * 0.02 * span
+            off = (j - (len(seeds) - 1) / 2) * 0.03 * span
             x = np.array([r["value"] for r in pts]) + off
             y = np.array([r["makespan_mean"] for r in pts])
             sd = np.array([r["makespan_std"] for r in pts])
             se = sd / np.sqrt([r["instances"] for r in pts])
-            name = f"training seed {s}" if s is not None else "greedy inference"
-            ax.errorbar(x, y, yerr=sd, fmt="none", ecolor=f"C{j}", alpha=0.3, elinewidth=6)
-            ax.errorbar(x, y, yerr=se, fmt="o-", color=f"C{j}", capsize=4, label=name)
-        ax.axvline(res["reference"], color="gray", linestyle="--", linewidth=0.8)
-        ax.set_title(f"{sc} ({rs[0]['instances']} test instances)")
-        ax.set_xlabel(label or res["param"])
-        ax.set_ylabel("makespan")
-        ax.grid(alpha=0.3)
+            name = f"training seed {s}" if s is not None else None
+            top.errorbar(x, y, yerr=sd, fmt="none", ecolor=f"C{j}", alpha=0.25, elinewidth=6)
+            top.errorbar(x, y, yerr=se, fmt="o-", color=f"C{j}", capsize=4, label=name)
+            dx = [(xv, r) for xv, r in zip(x, pts) if r["diff_pct"] is not None]
+            if dx:
+                bottom.errorbar([a for a, _ in dx], [r["diff_pct"] for _, r in dx],
+                                yerr=[r["diff_ci_pct"] or 0.0 for _, r in dx], fmt="o", color=f"C{j}", capsize=4)
+        for ax in (top, bottom):
+            ax.axvline(res["reference"], color="gray", linestyle="--", linewidth=0.8)
+            ax.grid(alpha=0.3)
+        bottom.axhline(0.0, color="black", linewidth=0.8)
+        top.set_title(f"{sc} ({rs[0]['instances']} test instances)")
+        top.set_ylabel("makespan")
+        bottom.set_ylabel("vs reference, paired (%)")
+        bottom.set_xlabel(label or res["param"])
         if len(seeds) > 1:
-            ax.legend(fontsize=8)
-    fig.suptitle(title or f"{label or res['param']}: mean makespan (bars: std over instances; capped: s.e.)",
-                 fontsize=10)
+            top.legend(fontsize=8)
+    fig.suptitle(title or f"{label or res['param']} (dashed: the default). Top: mean makespan, bars std over "
+                          f"instances, capped s.e.; bottom: paired difference ± 95 %", fontsize=9)
     fig.tight_layout()
     try:
         with replacing(Path(png), suffix=".png") as tmp:
