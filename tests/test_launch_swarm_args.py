@@ -41,3 +41,14 @@ def test_the_strategy_shortcut_is_gone(tmp_path):
     r = subprocess.run([sys.executable, str(LAUNCH), "--scenario", "S1", "--strategy", "sample"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "unrecognized arguments: --strategy" in r.stderr
+
+
+@pytest.mark.parametrize("args,named", [(["--endpoint", "x.json"], "--endpoint goes with --serve"),
+                                         (["--serve", "--timeout", "0"], "--timeout")])
+def test_serve_options_are_checked(tmp_path, args, named):
+    r = subprocess.run([sys.executable, str(LAUNCH), "--scenario", "S1", *args, "-o", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0], r.stderr
+    assert not (tmp_path / "run").exists()
