@@ -211,6 +211,37 @@ def markdown(res: dict[str, Any], label: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def wide_markdown(res: dict[str, Any], label: str | None = None) -> str:
+    """One line per value (and training seed), one column per scenario: mean makespan, the
+    paired difference to the reference in % ± 95 %, mean rollbacks per episode, and the
+    number of invalid schedules when there are any."""
+    rows = summary_rows(res)
+    scenarios = sorted({r["scenario"] for r in rows})
+    seeds = res["kind"] == "trained"
+    keys = sorted({(r["value"], r["train_seed"]) for r in rows}, key=lambda k: (k[0], k[1] is None, k[1]))
+    head = f"| {label or res['param']} |" + (" training seed |" if seeds else "") + "".join(
+        f" {sc}: makespan (vs default, paired ± 95 %), rollbacks |" for sc in scenarios)
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for value, seed in keys:
+        is_ref = math.isclose(value, res["reference"])
+        cells = []
+        for sc in scenarios:
+            r = next((x for x in rows if x["scenario"] == sc and x["value"] == value and x["train_seed"] == seed), None)
+            if r is None:
+                cells.append(" not run |")
+                continue
+            if r["diff_pct"] is None:
+                diff = "default" if is_ref else "-"
+            else:
+                diff = f"{r['diff_pct']:+.1f} % ± {r['diff_ci_pct']:.1f}" if r["diff_ci_pct"] is not None \
+                    else f"{r['diff_pct']:+.1f} %"
+            bad = f"; {r['invalid']} invalid" if r["invalid"] else ""
+            cells.append(f" {r['makespan_mean']:.2f} ({diff}), {r['rollbacks_mean']:.1f}{bad} |")
+        v = f"**{value:g}**" if is_ref else f"{value:g}"
+        lines.append(f"| {v} |" + (f" {seed} |" if seeds else "") + "".join(cells))
+    return "\n".join(lines) + "\n"
+
+
 def plot(res: dict[str, Any], png: str | Path, label: str | None = None, title: str = "") -> None:
     """One column per scenario. Top: mean makespan against the value, error bars the std over
     instances (wide, light) and the standard error of the mean (capped). Bottom: the paired
@@ -273,6 +304,7 @@ def load(path: str | Path) -> dict[str, Any]:
 def write_report(res: dict[str, Any], stem: str | Path, label: str | None = None, note: str = "") -> None:
     """``<stem>.md`` (the table, and ``note`` under it) and ``<stem>.png``; the JSON is ``<stem>.json``."""
     stem = Path(stem)
-    write_text_atomic(stem.with_suffix(".md"), markdown(res, label) + (f"\n{note}\n" if note else ""))
+    write_text_atomic(stem.with_suffix(".md"), wide_markdown(res, label) + "\n" + markdown(res, label)
+                      + (f"\n{note}\n" if note else ""))
     if res["cells"]:
         plot(res, stem.with_suffix(".png"), label)
