@@ -32,63 +32,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+sys.path.insert(0, str(ROOT))
 
-from bench_swarm import run_one  # noqa: E402  (the measurement code of the ROS 2 benchmark)
-
-TRANSPORTS = {
-    "zenoh": {"transport": "zenoh"},
-    "zenoh-router": {"transport": "zenoh", "zenoh_router": True},
-    "ros2": {"transport": "ros2"},
-    "ros2-server": {"transport": "ros2", "dds_discovery": "server"},
-    "mixed": {"transport": "mixed"},
-}
-
-
-def _fmt(x) -> str:
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    return "-" if x is None else f"{x:g}" if isinstance(x, (int, float)) else str(x)
-
-
-def _round(x, digits: int = 2):
-    return None if x is None else round(x, digits)
-
-
-def _pair(d: dict | None, a: str = "median", b: str = "p99") -> str:
-    """``"a / b"`` of a measurement dict (``-`` when it is missing)."""
-    return "-" if not d else f"{_fmt(d.get(a))} / {_fmt(d.get(b))}"
-
-
-def table(rows: list[dict], transports: list[str]) -> str:
-    """One markdown table per (mode, seed): a line per measure, a column per transport."""
-    out = []
-    keys = sorted({(r["mode"], r["seed"]) for r in rows})
-    for mode, seed in keys:
-        by = {r["label"]: r for r in rows if r["mode"] == mode and r["seed"] == seed}
-        cols = [t for t in transports if t in by]
-        n = next(iter(by.values()))["n"]
-        out.append(f"\n**{next(iter(by.values()))['scenario']} seed {seed}, {n} UAV processes, {mode}**\n")
-        out.append("| measure | " + " | ".join(cols) + " |")
-        out.append("|---|" + "---|" * len(cols))
-
-        def line(label: str, get) -> None:
-            out.append(f"| {label} | " + " | ".join(get(by[c]) for c in cols) + " |")
-
-        line("mission complete", lambda r: _fmt(r["mission_complete"]))
-        line("discovery, launcher start -> full mesh (s)", lambda r: _fmt(r["discovery_from_launch_s"]))
-        line("discovery, world's count (s)", lambda r: _fmt(_round(r["discovery_world_s"])))
-        line("RSS per UAV process, median / max (MB)", lambda r: _pair(r["uav_rss_mb"], "median", "max"))
-        line("PSS per UAV process, median / max (MB)", lambda r: _pair(r["uav_pss_mb"], "median", "max"))
-        line("free -> world received, p50 / p99 (ms)", lambda r: _pair(r["latency_free_to_received_ms"]))
-        line("  the same after t = 0, p50 / p99 (ms)",
-             lambda r: _pair((r["latency_free_to_received_ms"] or {}).get("after_start")))
-        line("ticket round trip, p50 / p99 (ms)", lambda r: _pair(r.get("ticket_round_trip_ms")))
-        line("mission wall time (s)", lambda r: _fmt(_round(r["mission_wall_s"])))
-        line("makespan", lambda r: _fmt(_round(r["makespan"], 3)))
-        line("load average before / after", lambda r: f"{r['load_average_1min']['before']} / "
-                                                     f"{r['load_average_1min']['after']}")
-    return "\n".join(out)
+from hetuav_ros.bench.swarm import TRANSPORTS, run_one, transport_table  # noqa: E402
 
 
 def main() -> int:
@@ -123,7 +69,7 @@ def main() -> int:
               "wall_s": round(time.monotonic() - t0, 1), "runs": rows}
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-    print(table(rows, transports))
+    print(transport_table(rows, transports))
     print(f"\nwrote {args.json}")
     return 0 if all(r["mission_complete"] for r in rows) else 1
 

@@ -71,6 +71,26 @@ def memory_kb(pid: int) -> tuple[int, int] | None:
     return rss, pss
 
 
+def run_sampled(swarm, sample, timeout: float, period: float = 0.5):
+    """``swarm.start()``, then ``swarm.wait(timeout)`` while ``sample()`` runs every ``period``
+    seconds on a thread of its own (stopped and joined however the wait ends)."""
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.is_set():
+            sample()
+            stop.wait(period)
+
+    swarm.start()
+    sampler = threading.Thread(target=loop, daemon=True)
+    sampler.start()
+    try:
+        return swarm.wait(timeout)
+    finally:
+        stop.set()
+        sampler.join()
+
+
 def udp_datagrams() -> int | None:
     """Datagrams received over UDP by this machine (network namespace) so far (``/proc/net/snmp``)."""
     try:
@@ -152,7 +172,6 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
     last_threads: dict[int, dict] = {}
     server_cpu: dict[str, float] = {}
     world_threads: dict[str, list[float]] = {}
-    stop = threading.Event()
     t_running: list[float] = []
     t0 = time.monotonic()
     load_before = os.getloadavg()[0]
@@ -162,42 +181,35 @@ def run_mission(out: Path, scenario: str, seed: int, label: str, spawn: str, pla
                time_mode=time_mode, log_level="warning", discovery_timeout=300, spawn=spawn,
                **MISSIONS[label]) as swarm:
         def sample() -> None:
-            while not stop.is_set():
-                running = swarm.latest_status().get("phase") in ("running", "done")
-                for u, p in list(swarm.uavs.items()):
-                    c = cpu_s(p.pid)
-                    if c is not None:
-                        last_cpu[u] = c
-                        last_threads[u] = threads(p.pid)
-                    m = memory_kb(p.pid)
-                    if m is not None:
-                        old = peaks.get(u, [0, 0])
-                        peaks[u] = [max(old[0], m[0]), max(old[1], m[1])]
-                if swarm.world is not None and swarm.world.poll() is None:
-                    world_threads.update(threads(swarm.world.pid))
-                server = swarm.helpers.get(FORK_SERVER)
-                if server is not None:
-                    c, m = cpu_s(server.pid), memory_kb(server.pid)
-                    if c is not None:
-                        server_cpu.setdefault("at_ready", c)
-                        server_cpu["last"] = c
-                    if m is not None:
-                        server_peak[:] = [max(server_peak[0], m[0]), max(server_peak[1], m[1])]
-                if running and not t_running:
-                    t_running.append(time.monotonic())
-                    at_discovery.update(last_cpu)
-                    threads_at_discovery.extend(last_threads.values())
-                    if "last" in server_cpu:
-                        server_cpu["at_discovery"] = server_cpu["last"]
-                    udp_at_discovery.append(udp_datagrams())
-                stop.wait(0.5)
+            running = swarm.latest_status().get("phase") in ("running", "done")
+            for u, p in list(swarm.uavs.items()):
+                c = cpu_s(p.pid)
+                if c is not None:
+                    last_cpu[u] = c
+                    last_threads[u] = threads(p.pid)
+                m = memory_kb(p.pid)
+                if m is not None:
+                    old = peaks.get(u, [0, 0])
+                    peaks[u] = [max(old[0], m[0]), max(old[1], m[1])]
+            if swarm.world is not None and swarm.world.poll() is None:
+                world_threads.update(threads(swarm.world.pid))
+            server = swarm.helpers.get(FORK_SERVER)
+            if server is not None:
+                c, m = cpu_s(server.pid), memory_kb(server.pid)
+                if c is not None:
+                    server_cpu.setdefault("at_ready", c)
+                    server_cpu["last"] = c
+                if m is not None:
+                    server_peak[:] = [max(server_peak[0], m[0]), max(server_peak[1], m[1])]
+            if running and not t_running:
+                t_running.append(time.monotonic())
+                at_discovery.update(last_cpu)
+                threads_at_discovery.extend(last_threads.values())
+                if "last" in server_cpu:
+                    server_cpu["at_discovery"] = server_cpu["last"]
+                udp_at_discovery.append(udp_datagrams())
 
-        swarm.start()
-        sampler = threading.Thread(target=sample, daemon=True)
-        sampler.start()
-        result = swarm.wait(1800)
-        stop.set()
-        sampler.join()
+        result = run_sampled(swarm, sample, 1800)
     s = result.summary or {}
     dep = s.get("deployment", {})
     mb = 1024.0
