@@ -44,8 +44,11 @@ class WorldDiscovery:
             if since is not None:
                 gap = self.tr.wall_time() - since
                 self.stats.liveliness_flaps.append(round(gap, 3))
-                self.log.warning("uav_%d's liveliness came back after %.3f s (< grace %.2f s): still alive", u, gap,
-                                 self.death_grace)
+                # gap can exceed the grace when the world itself was starved: the tick that
+                # would have failed the UAV had not run yet when its liveliness came back
+                self.log.warning("uav_%d's liveliness came back after %.3f s, before the world took it as dead "
+                                 "(grace %.2f s%s): still alive", u, gap, self.death_grace,
+                                 "; the world was late to look" if gap >= self.death_grace else "")
             return
         self.alive[u] = False
         if self.phase == "running" and u not in self.dead and u not in self.awaited:
