@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The training side of the sensitivity study of paper section 5.2 (Tables 1, 3, 4), on S1 as the paper.
 #
-#   bash scripts/train_sensitivity.sh [UPDATES]        # default 5 PPO updates per run
+#   bash scripts/train_sensitivity.sh [UPDATES]        # default 3 PPO updates per run
 #
 # One run per value, each by the same command: from the shipped policy (policies/hetuav_policy.npz,
 # trained at the default values), UPDATES PPO updates of >= 2048 decisions on S1 with the paper's
@@ -11,8 +11,9 @@
 #   PPO clip epsilon (--clip-coef)        0.1, 0.2, 0.5
 #   initial CCT penalty (--penalty-start) -0.3, -0.5, -0.8
 #   eta of Equation 4 (--eta)             5, 10, 15
-# The default values are one run (seed 1), trained twice (seeds 1 and 2) to measure the spread
-# from the training seed alone. Then greedy inference of each run's final weights (policy.npz: no
+# The default values are one run (seed 1), trained three times (seeds 1, 2, 3) to measure the
+# spread from the training seed alone; every other run has seed 1, so it differs from the seed-1
+# default run in its one value only. Then greedy inference of each run's final weights (policy.npz: no
 # selection) on the first 50 instances of the S1 test set, under the default simulator.
 # The window L is not trained here: the network encodes the newest frame only and its LSTM carries
 # every earlier decision (docs/POLICY.md, "The L-frame window"), so L changes no computation of the
@@ -23,14 +24,14 @@
 # checkpoint; results already in a JSON file are not evaluated again).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-UPDATES="${1:-5}"
+UPDATES="${1:-3}"
 [ "${HETUAV_NO_SETUP:-}" = 1 ] || bash scripts/setup_env.sh policy >/dev/null
 PY=.venv/bin/python
 RES=docs/results/sensitivity
 mkdir -p out/sensitivity runs "$RES"
 # run name -> the flags that differ from the defaults (the order is the order they run in)
-RUNS=(default_s1 default_s2 clip_0.1 clip_0.5 penalty_-0.3 penalty_-0.8 eta_5 eta_15)
-declare -A FLAGS=([default_s1]="--seed 1" [default_s2]="--seed 2"
+RUNS=(default_s1 default_s2 clip_0.1 clip_0.5 penalty_-0.3 penalty_-0.8 eta_5 eta_15 default_s3)
+declare -A FLAGS=([default_s1]="--seed 1" [default_s2]="--seed 2" [default_s3]="--seed 3"
   [clip_0.1]="--seed 1 --clip-coef 0.1" [clip_0.5]="--seed 1 --clip-coef 0.5"
   [penalty_-0.3]="--seed 1 --penalty-start -0.3" [penalty_-0.8]="--seed 1 --penalty-start -0.8"
   [eta_5]="--seed 1 --eta 5" [eta_15]="--seed 1 --eta 15")
@@ -48,7 +49,8 @@ for r in "${RUNS[@]}"; do
 done
 evaluate() {  # PARAM LABEL REFERENCE VALUE=RUN ...: one table and plot per parameter
   local param="$1" label="$2" ref="$3"; shift 3
-  local args=("--run=${ref}=runs/sens_default_s1/policy.npz" "--run=${ref}=runs/sens_default_s2/policy.npz")
+  local args=("--run=${ref}=runs/sens_default_s1/policy.npz" "--run=${ref}=runs/sens_default_s2/policy.npz"
+    "--run=${ref}=runs/sens_default_s3/policy.npz")
   for vr in "$@"; do args+=("--run=${vr%%=*}=runs/sens_${vr#*=}/policy.npz"); done
   $PY scripts/bench_sensitivity.py trained --param "$param" --label "$label" --reference "$ref" --scenario S1 \
     --instances 50 "${args[@]}" --out "$RES/$param" > "out/sensitivity/${param}.log" 2>&1
