@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import textwrap
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -286,8 +287,9 @@ def plot(res: dict[str, Any], png: str | Path, label: str | None = None, title: 
         bottom.set_xlabel(label or res["param"])
         if len(seeds) > 1:
             top.legend(fontsize=8)
-    fig.suptitle(title or f"{label or res['param']} (dashed: the default). Top: mean makespan, bars std over "
-                          f"instances, capped s.e.; bottom: paired difference ± 95 %", fontsize=9)
+    text = title or (f"{label or res['param']} (dashed: the default). Top: mean makespan, bars std over "
+                     f"instances, capped s.e.; bottom: paired difference ± 95 %")
+    fig.suptitle("\n".join(textwrap.wrap(text, 50 + 45 * (len(scenarios) - 1))), fontsize=9)
     fig.tight_layout()
     try:
         with replacing(Path(png), suffix=".png") as tmp:
