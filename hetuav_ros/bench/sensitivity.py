@@ -89,8 +89,9 @@ def _run_cells(path: Path, head: dict[str, Any], todo: Sequence[dict[str, Any]],
         res["cells"].append({**key, "metrics": metrics})
         _save(path, res)
         ms = [m["makespan"] for m in metrics]
-        print(f"{head['param']} = {key['value']} {key['scenario']}{' ' + key.get('policy', '') if 'policy' in key else ''}:"
-              f" makespan {np.mean(ms):.2f} ± {np.std(ms):.2f}", file=sys.stderr, flush=True)
+        where = f"{key['scenario']} {key['policy']}" if "policy" in key else key["scenario"]
+        print(f"{head['param']} = {key['value']} {where}: makespan {np.mean(ms):.2f} ± {np.std(ms):.2f}",
+              file=sys.stderr, flush=True)
     _save(path, res)
     return res
 

@@ -252,7 +252,8 @@ class WorkerPool:
             if teacher not in self.local:
                 self.local[teacher] = RolloutWorker(self.model, self.cfg.scenario_list, self.cfg.weight_list,
                                                     self.cfg.seed * 1000 + 7 * len(self.local), self.cfg.envs_per_worker,
-                                                    self.cfg.cct, teacher, self.cfg.fleet or None, self.cfg.eta)
+                                                    self.cfg.cct, teacher, self.cfg.fleet or None,
+                                                    self.cfg.eta)
             w = self.local[teacher]
             w.set_weights(weights)
             return w.collect(min_decisions, penalty, teacher_p=teacher_p)
