@@ -12,8 +12,9 @@
 #   initial CCT penalty (--penalty-start) -0.3, -0.5, -0.8
 #   eta of Equation 4 (--eta)             5, 10, 15
 # The default values are one run (seed 1), trained three times (seeds 1, 2, 3) to measure the
-# spread from the training seed alone; every other run has seed 1, so it differs from the seed-1
-# default run in its one value only. Then greedy inference of each run's final weights (policy.npz: no
+# spread from the training seed alone; every other value is trained with seeds 1 and 2 (eta with
+# seed 1 only: it changes no reward while no training episode leaves a task undone), and each
+# run is compared with the default run of its own seed. Then greedy inference of each run's final weights (policy.npz: no
 # selection) on the first 50 instances of the S1 test set, under the default simulator.
 # The window L is not trained here: the network encodes the newest frame only and its LSTM carries
 # every earlier decision (docs/POLICY.md, "The L-frame window"), so L changes no computation of the
@@ -30,11 +31,14 @@ PY=.venv/bin/python
 RES=docs/results/sensitivity
 mkdir -p out/sensitivity runs "$RES"
 # run name -> the flags that differ from the defaults (the order is the order they run in)
-RUNS=(default_s1 default_s2 clip_0.1 clip_0.5 penalty_-0.3 penalty_-0.8 eta_5 eta_15 default_s3)
+RUNS=(default_s1 default_s2 clip_0.1 clip_0.5 penalty_-0.3 penalty_-0.8 eta_5 eta_15 default_s3
+  clip_0.1_s2 clip_0.5_s2 penalty_-0.3_s2 penalty_-0.8_s2)
 declare -A FLAGS=([default_s1]="--seed 1" [default_s2]="--seed 2" [default_s3]="--seed 3"
   [clip_0.1]="--seed 1 --clip-coef 0.1" [clip_0.5]="--seed 1 --clip-coef 0.5"
   [penalty_-0.3]="--seed 1 --penalty-start -0.3" [penalty_-0.8]="--seed 1 --penalty-start -0.8"
-  [eta_5]="--seed 1 --eta 5" [eta_15]="--seed 1 --eta 15")
+  [eta_5]="--seed 1 --eta 5" [eta_15]="--seed 1 --eta 15"
+  [clip_0.1_s2]="--seed 2 --clip-coef 0.1" [clip_0.5_s2]="--seed 2 --clip-coef 0.5"
+  [penalty_-0.3_s2]="--seed 2 --penalty-start -0.3" [penalty_-0.8_s2]="--seed 2 --penalty-start -0.8")
 for r in "${RUNS[@]}"; do
   run="runs/sens_${r}"
   [ -f "$run/done" ] && continue
@@ -56,6 +60,6 @@ evaluate() {  # PARAM LABEL REFERENCE VALUE=RUN ...: one table and plot per para
     --instances 50 "${args[@]}" --out "$RES/$param" > "out/sensitivity/${param}.log" 2>&1
   cat "$RES/$param.md"
 }
-evaluate clip "PPO clip epsilon" 0.2 0.1=clip_0.1 0.5=clip_0.5
-evaluate penalty "initial CCT penalty" -0.5 -0.3=penalty_-0.3 -0.8=penalty_-0.8
+evaluate clip "PPO clip epsilon" 0.2 0.1=clip_0.1 0.5=clip_0.5 0.1=clip_0.1_s2 0.5=clip_0.5_s2
+evaluate penalty "initial CCT penalty" -0.5 -0.3=penalty_-0.3 -0.8=penalty_-0.8 -0.3=penalty_-0.3_s2 -0.8=penalty_-0.8_s2
 evaluate eta "eta (Equation 4)" 10 5=eta_5 15=eta_15
