@@ -514,3 +514,41 @@ def test_a_killed_uav_schedule_from_the_in_process_swarm_validates(monkeypatch):
     assert [f["uav"] for f in sched.injected["failures"]] == [3]
     assert sched.perturbation["failure_time"][3] == sched.injected["failures"][0]["t"] >= 5.0
     assert validate_schedule(inst, sched) == []
+
+
+def test_a_countdown_that_expires_the_instant_its_uav_arrives_validates():
+    """alpha = 1, beta = 0: uav_0 (A) reaches T0 (needs A + B) at 2.5, when its countdown
+    (= its flight time) expires: rolled back on arrival, it takes T0 again where it is, and
+    when that pre-lock expires at 3.0 (cct_min 0.5) it leaves for T1. The wait [2.5, 3.0] is
+    a pre-lock of its own, not the flight's (the validator once expected its expiry at 2.5)."""
+    from hetuav_ros.core.config import SimConfig
+    from hetuav_ros.core.model import Instance, Task, UavType
+    from hetuav_ros.core.simulator import Simulator
+
+    inst = Instance(uav_types=(UavType((1, 0), (0.0, 0.0), 0.2, 1), UavType((0, 1), (1.0, 0.5), 0.2, 1)),
+                    tasks=(Task((0.5, 0.0), (1, 1), 1.0), Task((0.5, 0.4), (1, 0), 1.0)))
+    sim = Simulator(inst, SimConfig(alpha=1.0, beta=0.0))
+    script = {0: [1, 1, 2]}  # uav_0: T0, T0 again, then T1
+    while not sim.done:
+        u, mask = sim.deciding, sim.mask()
+        todo = script.get(u)
+        sim.act(todo.pop(0) if todo else int(mask.nonzero()[0][-1]))
+    sched = sim.schedule()
+    rollbacks = [(e.uav, round(e.t, 6)) for e in sched.events if e.kind == "rollback"]
+    assert rollbacks[:2] == [(0, 2.5), (0, 3.0)]
+    kinds = [(g.kind, round(g.start, 6), round(g.end, 6), g.target) for g in sched.uavs[0].segments[:3]]
+    assert kinds == [("fly", 0.0, 2.5, 0), ("wait", 2.5, 3.0, 0), ("fly", 3.0, 5.0, 1)]
+    assert validate_schedule(inst, sched) == []
+
+
+def test_a_rollback_is_matched_to_the_pre_lock_it_ends_not_one_taken_at_that_instant():
+    """S3-036 with beta = 0 and the shipped policy: uav_5 is rolled back at the instant its
+    coalition completes and re-takes the task, which starts at once: a wait of (nearly) zero
+    length begins at the rollback's time. The rollback ends the wait before it."""
+    from hetuav_ros.core.config import SimConfig
+    from hetuav_ros.core.testsets import load_testset
+    from hetuav_ros.planners import get_planner, run_episode
+
+    inst = load_testset("S3")[36]
+    sched = run_episode(inst, get_planner("policy"), seed=0, config=SimConfig(beta=0.0))
+    assert validate_schedule(inst, sched) == []

@@ -682,7 +682,9 @@ class _Validator:
         if not approach:
             self.bad(f"{name}: uav_{u} is neither flying to nor waiting at task {j} then")
             return
-        k = approach[-1]
+        # the segment the rollback ends: one begun before t (a pre-lock taken at t itself, after
+        # the rollback, cannot expire at t: its countdown is at least cct_min)
+        k = next((k for k in reversed(approach) if segs[k].start < t - self.tol), approach[-1])
         first = k
         while first > 0 and segs[first - 1].kind in ("fly", "wait") and segs[first - 1].target == j:
             first -= 1
@@ -695,12 +697,15 @@ class _Validator:
         if not self.close(float(seg.end), t):
             return  # the timeline does not show the release: only the bounds above
         # The pre-lock: the start of the flight to the task, or of the wait when the UAV was
-        # there already. A wait after such a flight is its own pre-lock only when a re-plan
-        # point (a failure or appearance, sim.replan_on_events) released it on arrival.
+        # there already. A wait after such a flight is its own pre-lock only when the UAV was
+        # released on arrival: by a re-plan point (a failure or appearance,
+        # sim.replan_on_events), or by the flight's own countdown expiring at the instant it
+        # arrived (a rollback then, and the UAV took the task again where it was).
         prelocks = [(float(seg.start), seg.start_pos)]
         if seg.kind == "wait" and k > 0 and segs[k - 1].kind == "fly" and segs[k - 1].target == j:
             flight = (float(segs[k - 1].start), segs[k - 1].start_pos)
-            prelocks = [flight, *prelocks] if self.replan_at(float(seg.start)) else [flight]
+            released = self.replan_at(float(seg.start)) or self.rolled_back_at(u, j, float(seg.start), before=i)
+            prelocks = [flight, *prelocks] if released else [flight]
         want = sorted({t0 + cct_countdown(cfg, self.inst, u, j, np.asarray(pos, dtype=float), th)
                        for t0, pos in prelocks for th in self.t_hists(t0, hist, cfg.t_hist0)})
         if not any(self.close(t, w) for w in want):
@@ -708,6 +713,11 @@ class _Validator:
             self.bad(f"{name}: with sim.alpha {_fmt(cfg.alpha)}, beta {_fmt(cfg.beta)}, cct_min {_fmt(cfg.cct_min)} "
                      f"the countdown of its pre-lock at t = {_fmt(t0)} from {_fmt(list(pos))} expires at "
                      f"{' or '.join(_fmt(w) for w in want)}")
+
+    def rolled_back_at(self, u: int, j: int, t: float, before: int) -> bool:
+        """Whether an event before ``events[before]`` rolls uav ``u`` back from task ``j`` at ``t``."""
+        return any(ev.kind == "rollback" and ev.uav == u and ev.task == j and _finite(ev.t)
+                   and self.close(float(ev.t), t) for ev in self.s.events[:before])
 
     def replan_at(self, t: float) -> bool:
         """Whether every UAV not executing was released at ``t`` (a re-plan point)."""
