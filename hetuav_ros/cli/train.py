@@ -21,7 +21,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> argparse.ArgumentParser:
     """Add ``train`` to the ``hetuav`` sub-commands (its options are the trainer's)."""
-    p = sub.add_parser("train", help="train the policy: PPO, or expert iteration (hetuav train expert-label / expert-fit; see --help)", add_help=False)
+    p = sub.add_parser("train", help="train the policy: PPO, or expert iteration (hetuav train expert-label / "
+                                     "expert-fit; see --help)", add_help=False)
     p.add_argument("train_args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_train)
     return p
