@@ -24,10 +24,6 @@ from hetuav_ros.training.expert_label import LabelConfig, label, label_mission, 
 SAMPLE = Path(__file__).parent / "data" / "expert_sample"
 
 
-def rows(m, k):
-    return m.tasks[k], m.uavs[k]
-
-
 def test_the_labels_are_what_the_policy_builds_for_the_same_view_and_rebuild_its_lstm():
     la = make_labeller("lookahead")
     m = label_mission(la, "S1", "paper", 17)

@@ -37,7 +37,6 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
