@@ -1,12 +1,30 @@
-"""Command-line option helpers shared by ``hetuav simulate``, ``hetuav bench`` and
-``scripts/launch_swarm.py``: the perturbation options and the one message for a planner
-whose optional dependency is missing. (Planner specs themselves: ``planners/spec.py``.)"""
+"""Command-line option helpers shared by ``hetuav simulate``, ``hetuav bench``,
+``scripts/launch_swarm.py`` and the trainer: the perturbation options, one option per field
+of a settings dataclass, and the one message for a planner whose optional dependency is
+missing. (Planner specs themselves: ``planners/spec.py``.)"""
 
 from __future__ import annotations
 
 import argparse
 
 from .core.errors import InputError
+
+
+def add_dataclass_options(ap: argparse.ArgumentParser, cls) -> None:
+    """One ``--field-name`` option per field of dataclass ``cls`` (booleans: ``--x`` / ``--no-x``),
+    its default the field's, its help the field's ``metadata["help"]``; fields whose metadata
+    says ``derived`` are left out (the trainer's settings, ``training/ppo.py``)."""
+    from dataclasses import fields
+
+    for f in fields(cls):
+        if f.metadata.get("derived"):
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("bool", bool):
+            ap.add_argument(flag, default=f.default, action=argparse.BooleanOptionalAction, help=f.metadata["help"])
+        else:
+            typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
+            ap.add_argument(flag, type=typ, default=f.default, help=f.metadata["help"])
 
 
 def add_perturbation_args(p: argparse.ArgumentParser) -> None:

@@ -50,6 +50,7 @@ from ..core.testsets import TRAINING_SEED_LIMIT
 from ..planners.lookahead import LookaheadPlanner
 from ..planners.policy import DEFAULT_POLICY
 from ..planners.spec import format_spec, parse_spec, planner_from_spec
+from ..options import add_dataclass_options
 from .expert_data import MissionLabels, open_dataset
 
 LABELLER = "hetuav_ros.training.expert_label/1"
@@ -111,13 +112,7 @@ def parse_config(cls, argv: list[str] | None, prog: str, description: str):
     """Command line -> ``cls`` (a dataclass of ``_f`` fields): one ``--field-name`` each."""
     ap = argparse.ArgumentParser(prog=prog, description=description,
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in fields(cls):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool", bool):
-            ap.add_argument(flag, default=f.default, action=argparse.BooleanOptionalAction, help=f.metadata["help"])
-        else:
-            typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
-            ap.add_argument(flag, type=typ, default=f.default, help=f.metadata["help"])
+    add_dataclass_options(ap, cls)
     return cls(**vars(ap.parse_args(argv)))
 
 

@@ -61,6 +61,7 @@ from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.generator import FLEETS, SCENARIOS, generate_scenario
 from ..core.testsets import TRAINING_SEED_LIMIT
+from ..options import add_dataclass_options
 from ..policy.network import ActorCritic, model_weights
 from ..policy.spec import ModelConfig
 from . import checkpoints
@@ -201,15 +202,7 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
     """Command line -> TrainConfig: one ``--field-name`` per field (booleans: --x / --no-x)."""
     ap = argparse.ArgumentParser(prog="hetuav train", description=__doc__.split("\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in fields(TrainConfig):
-        if f.metadata.get("derived"):
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool", bool):
-            ap.add_argument(flag, default=f.default, action=argparse.BooleanOptionalAction, help=f.metadata["help"])
-        else:
-            typ = {"int": int, "float": float, "str": str}[f.type if isinstance(f.type, str) else f.type.__name__]
-            ap.add_argument(flag, type=typ, default=f.default, help=f.metadata["help"])
+    add_dataclass_options(ap, TrainConfig)
     ns = ap.parse_args(argv)
     # Which fields were given explicitly (a second parse with every default suppressed).
     probe = argparse.ArgumentParser(add_help=False, argument_default=argparse.SUPPRESS)
