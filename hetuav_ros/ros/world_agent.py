@@ -329,7 +329,6 @@ class WorldAgent(WorldDiscovery, WorldService):
                 self._announce_tasks(now)
                 self._finish()
                 return
-            now = self.tr.wall_time()
             if self.mode == FREE and self.clock_t < sim.t:
                 return  # the clock has not reached the next instant yet
             if self.clock_t < sim.t:

@@ -156,7 +156,8 @@ class WorldService:
         if state == "accepted":
             self.service_counts["accepted"] += 1
         self.task_seq += 1
-        msg = TaskState(run=self.run, seq=self.task_seq, t=t, state=state, request=request, task=task, reason=reason)
+        msg = TaskState(run=self.run, seq=self.task_seq, t=float(t), state=state, request=request, task=task,
+                        reason=reason)
         self.tr.publish(TOPIC_TASK_STATES, self.codec.encode(msg))
 
     # ================================================================== states out
@@ -181,7 +182,7 @@ class WorldService:
             started = starts[j] > (sent[1][j] if sent is not None and j < p_old else 0)
             if started and state != "running":  # started and ended (or interrupted) between two looks
                 run = sim.runs[j][-1]
-                self._task_state(run.start, "running", req, j)
+                self._tell(req, "running", j, run.start)
                 t = run.end
             if state == "open":  # appeared, or re-opened when its coalition broke up
                 t = float(sim.runs[j][-1].end) if sim.runs[j] else float(sim.appear_time[j])
@@ -189,23 +190,25 @@ class WorldService:
                 t = float(sim.run_start[j])
             if req and state in ("done", "failed", "cancelled"):
                 self.request_log[req].update(state=state, t_done=t, wall_done=now)
-            self._task_state(t, state, req, j)
+            self._tell(req, state, j, t)
 
-    def _task_state(self, t: float, state: str, request: str, task: int) -> None:
-        self.task_seq += 1
-        msg = TaskState(run=self.run, seq=self.task_seq, t=float(t), state=state, request=request, task=task)
-        self.tr.publish(TOPIC_TASK_STATES, self.codec.encode(msg))
+
 
     def _publish_fleet(self, now: float, force: bool = False) -> None:
-        sim = self.sim
         phase = ("done" if self.finished else "idle" if self.idle else self.phase)
+        since = now - self.fleet_wall
+        new_phase = self.fleet_key is None or phase != self.fleet_key[0]
+        if not (force or new_phase) and since < 1.0 / FLEET_MAX_HZ:
+            return  # called on every tick: nothing to build before the rate allows a status
+        sim = self.sim
         key = (phase, sim.state.tobytes(), sim.target.tobytes(), sim.task_status.tobytes())
-        due = now - self.fleet_wall >= FLEET_PERIOD_S or self.fleet_key is None or key[0] != self.fleet_key[0]
-        if not (force or due or (key != self.fleet_key and now - self.fleet_wall >= 1.0 / FLEET_MAX_HZ)):
+        changed = self.fleet_key is None or key != self.fleet_key
+        if not (force or changed or since >= FLEET_PERIOD_S):
             return
         self.fleet_key, self.fleet_wall = key, now
-        t = min(float(self.clock_t), float(sim.t)) if not self.idle else float(self.clock_t)
-        pos = sim.positions(min(t, float(sim.t)))
+        shown = min(float(self.clock_t), float(sim.t))  # the simulator may be an instant ahead of the clock
+        t = float(self.clock_t) if self.idle else shown
+        pos = sim.positions(shown)
         uavs = [FleetUav(id=u, state=UAV_STATE_NAMES[int(sim.state[u])], position=pos[u].tolist(),
                          target=int(sim.target[u]) if sim.state[u] != FAILED else NO_TARGET) for u in range(sim.inst.n)]
         tasks = [FleetTask(id=j, state=TASK_STATE_NAMES[int(s)], request=self.request_of.get(j, ""))
