@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -34,16 +35,9 @@ def _endpoint(args):
     want = getattr(args, "transport", None)
     if want is None or want == ep.transport:
         return ep
-    if want == "ros2" and ep.domain_id is not None:
-        return _replace(ep, transport="ros2")
-    if want == "zenoh" and ep.zenoh_connect:
-        return _replace(ep, transport="zenoh")
+    if (want == "ros2" and ep.domain_id is not None) or (want == "zenoh" and ep.zenoh_connect):
+        return dataclasses.replace(ep, transport=want)
     raise CliError(f"--transport = {want!r}: this swarm (run {ep.run_id}) is reachable over {ep.transport} only")
-
-
-def _replace(ep, **kw):
-    import dataclasses
-    return dataclasses.replace(ep, **kw)
 
 
 def _client(ep):
@@ -58,8 +52,10 @@ def _client(ep):
     return client
 
 
-def _follow(client, request: str, wait: bool, timeout: float | None) -> int:
-    """Print the answers to ``request`` as they come; the exit status (module help)."""
+def _follow(client, request: str, wait: bool, timeout: float | None, success: str) -> int:
+    """Print the answers to ``request`` as they come; the exit status (module help): with
+    ``wait``, 0 once the task reaches ``success`` (``done`` for an add, ``cancelled`` for a
+    cancel), 1 at any other end."""
     seen = 0
     end = None if timeout is None else time.monotonic() + timeout
     accepted = False
@@ -75,8 +71,7 @@ def _follow(client, request: str, wait: bool, timeout: float | None) -> int:
             elif wait:
                 print(f"task {s.task} {s.state} at t={s.t:.3f}", flush=True)
                 if s.state in FINAL:
-                    return EXIT_OK if s.state in ("done",) or (s.state == "cancelled" and not _is_add(request))\
-                        else EXIT_INVALID
+                    return EXIT_OK if s.state == success else EXIT_INVALID
         seen = len(answers)
         if accepted and not wait:
             return EXIT_OK
@@ -85,10 +80,6 @@ def _follow(client, request: str, wait: bool, timeout: float | None) -> int:
             sys.stderr.write(f"hetuav: no {what} to request {request} within {timeout:g} s\n")
             return EXIT_INVALID
         client.spin(0.05)
-
-
-def _is_add(request: str) -> bool:
-    return request.startswith("add-")
 
 
 def cmd_task_add(args: argparse.Namespace) -> int:
@@ -112,8 +103,7 @@ def cmd_task_add(args: argparse.Namespace) -> int:
                       duration=float(args.duration))
     with _client(ep) as client:
         client.send(msg)
-        return _follow(client, request, args.wait, args.timeout if args.timeout else (None if args.wait
-                                                                                       else ANSWER_TIMEOUT_S))
+        return _follow(client, request, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S), "done")
 
 
 def cmd_task_cancel(args: argparse.Namespace) -> int:
@@ -125,7 +115,8 @@ def cmd_task_cancel(args: argparse.Namespace) -> int:
     request = args.id or f"cancel-{uuid.uuid4().hex[:10]}"
     with _client(ep) as client:
         client.send(TaskRequest(run=ep.run_id, request=request, op="cancel", task=args.task))
-        return _follow(client, request, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S))
+        return _follow(client, request, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S),
+                       "cancelled")
 
 
 def fleet_table(fleet) -> str:
@@ -148,8 +139,9 @@ def fleet_table(fleet) -> str:
 def cmd_fleet(args: argparse.Namespace) -> int:
     from ..ros.messages import Codec
 
-    ep = _endpoint(args)
     from ..ros.client import SwarmClient
+
+    ep = _endpoint(args)
     with SwarmClient(ep) as client:
         fleet = client.wait_fleet(args.timeout)
         if fleet is None:
@@ -204,7 +196,8 @@ def add_parser(sub) -> None:
     cancel.add_argument("task", type=int, metavar="ID", help="the task id (hetuav task add printed it)")
     cancel.add_argument("--wait", action="store_true", help="block until the task is cancelled")
     cancel.add_argument("--id", help="the request id (default: a fresh random one)")
-    cancel.add_argument("--timeout", type=float, metavar="S", help=f"give up after S seconds (default {ANSWER_TIMEOUT_S:g})")
+    cancel.add_argument("--timeout", type=float, metavar="S",
+                        help=f"give up after S seconds (default {ANSWER_TIMEOUT_S:g})")
     cancel.set_defaults(func=cmd_task_cancel)
     fleet = sub.add_parser("fleet", parents=[where], formatter_class=_FORMATTER,
                            help="the fleet of a served swarm, live",
