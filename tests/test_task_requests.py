@@ -129,7 +129,6 @@ def test_requests_the_fleet_cannot_cover():
     assert sim.inst.p == 1                               # nothing half-added
     sim.fail_now(1)                                      # B is gone: (0, 1) fails when it appears
     j = sim.add_task(Task((0.2, 0.2), B, 1.0))
-    sim.act(0) if sim.deciding is not None else None
     finish(sim, greedy(TWO))
     assert sim.task_status[j] == TASK_FAILED
 
