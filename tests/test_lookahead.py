@@ -133,6 +133,39 @@ def test_budget_1_with_the_policy_base_is_the_policy(policy_file):
     assert without_planner(got) == without_planner(ref)
 
 
+def test_budget_1_with_the_plan_base_follows_the_ga_plan_online():
+    """base=plan, no search: the GA plan (the same one every UAV makes from the instance and
+    the seed) followed under the online rules, the earliest-start rule where it has nothing legal."""
+    from hetuav_ros.planners.follow import PlanTeacher
+    from hetuav_ros.planners.ga import GaPlanner
+    from hetuav_ros.planners.simple import EarliestStartPlanner
+
+    inst = generate_scenario("S1", 4)
+    ref = run_episode(inst, PlanTeacher(GaPlanner(n_gen=3), fallback=EarliestStartPlanner()), seed=3)
+    got = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=3)
+    assert without_planner(got) == without_planner(ref)
+    other = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=4)
+    assert without_planner(other) != without_planner(ref)  # the seed is the GA's: another plan
+
+
+def test_the_plan_base_searches_and_its_play_outs_follow_the_plan():
+    """With budget the search changes decisions of the plan-following base and the schedule
+    still validates; in-process (one planner object for the fleet) = one object per UAV."""
+    inst = generate_scenario("S1", 6)
+    follow = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=0)
+    searched = run_episode(inst, LookaheadPlanner(budget=8, base="plan", plan_gens=3), seed=0)
+    assert validate_schedule(inst, searched) == []
+    assert without_planner(searched) != without_planner(follow)
+    sim, planners = Simulator(inst, seed=0), {}
+    while not sim.done:
+        v = sim.view()
+        if v.uav not in planners:
+            planners[v.uav] = LookaheadPlanner(budget=8, base="plan", plan_gens=3)
+            planners[v.uav].reset(inst, 0)
+        sim.act(planners[v.uav].decide(v))
+    assert sim.end_time == pytest.approx(searched.metrics["makespan"])
+
+
 def test_never_worse_than_its_base_here_and_better_somewhere():
     diffs = []
     for seed in range(3):
@@ -209,6 +242,7 @@ def test_a_lockstep_swarm_with_the_policy_base_decides_as_run_episode(policy_fil
     ("lookahead:budget=-1", "budget"), ("lookahead:budget=2.5", "budget"), ("lookahead:budget=true", "budget"),
     ("lookahead:base=ga", "base"), ("lookahead:prior=best", "prior"), ("lookahead:seed=x", "seed"),
     ("lookahead:time_limit=0", "time_limit"), ("lookahead:depth=3", "depth"),
+    ("lookahead:base=plan,plan_gens=0", "plan_gens"), ("lookahead:plan_gens=1.5", "plan_gens"),
 ])
 def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
     with pytest.raises(InputError) as e:
@@ -222,6 +256,8 @@ def test_settings_name_what_was_searched():
     d = LookaheadPlanner().settings()
     assert d.pop("path").endswith("hetuav_policy.npz")
     assert d == {"budget": 8, "base": "earliest", "prior": "policy"}
+    p = LookaheadPlanner(base="plan", plan_gens=7, prior="base").settings()
+    assert p == {"budget": 8, "base": "plan", "prior": "base", "plan_gens": 7}
 
 
 def test_a_decision_with_one_legal_action_plays_nothing_out():

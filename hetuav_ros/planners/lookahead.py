@@ -19,8 +19,11 @@ intentions built from what they broadcast):
    ``earliest`` (``planners.simple.EarliestStartPlanner``: the task whose coalition it
    expects to start first), ``greedy`` (``GreedyPlanner``: join-first nearest task) or ``policy`` (the
    learned policy; the deciding UAV continues from its own LSTM state and window, the
-   others, whose states it cannot know, from fresh ones). The others' future choices are
-   thus predicted by the base policy.
+   others, whose states it cannot know, from fresh ones) or ``plan`` (``PlanTeacher``: a GA
+   plan of the whole mission followed under the online rules, the earliest-start rule where
+   the plan has nothing legal; every UAV computes the same plan at the mission's start from
+   the instance and the episode seed, so the UAVs predict one another consistently without
+   a word exchanged). The others' future choices are thus predicted by the base policy.
 4. **Choice.** The lowest play-out cost: the model's makespan plus ``t_limit`` per task left
    undone; ties go to the lower sum of task completion times (a schedule that finishes its
    other tasks earlier), then to the earlier candidate (the prior's order, so the base's own
@@ -32,7 +35,9 @@ the measured best at the decision cost the project targets, docs/BENCHMARKS.md "
 
 - ``budget``: play-outs per decision (int >= 0; default 8). 0 or 1: the base policy's
   action, no search. A decision with one legal action costs nothing.
-- ``base``: ``earliest`` (default), ``greedy`` or ``policy``.
+- ``base``: ``earliest`` (default), ``greedy``, ``policy`` or ``plan``.
+- ``plan_gens``: ``base=plan``: the GA's generations (int >= 1, default 50; population 100),
+  the plan's one-time cost in every UAV at the mission's start.
 - ``prior``: ``policy`` (default), ``base`` or ``uniform``.
 - ``path``: the policy file for ``base=policy`` or ``prior=policy`` (default the shipped one).
 - ``seed``: extra seed of the ``uniform`` prior (mixed with the episode seed and the UAV id).
@@ -66,10 +71,12 @@ from ..core.model import Instance
 from ..core.simulator import Simulator
 from ..core.view import CANCELLED, DONE, TASK_FAILED, UavView
 from .base import OnlinePlanner, register
+from .follow import PlanTeacher
+from .ga import GaPlanner
 from .policy import PolicyPlanner
 from .simple import EarliestStartPlanner, GreedyPlanner
 
-BASES = ("greedy", "earliest", "policy")
+BASES = ("greedy", "earliest", "policy", "plan")
 PRIORS = ("base", "policy", "uniform")
 
 
@@ -102,7 +109,7 @@ class LookaheadPlanner(OnlinePlanner):
     name = "lookahead"
 
     def __init__(self, budget: int = 8, base: str = "earliest", prior: str = "policy", path: str | None = None,
-                 seed: int = 0, time_limit: float | None = None):
+                 seed: int = 0, time_limit: float | None = None, plan_gens: int = 50):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
         if base not in BASES:
@@ -111,6 +118,8 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("prior", prior, f"must be one of {', '.join(PRIORS)}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
             raise InputError("seed", seed, "must be an integer")
+        if isinstance(plan_gens, bool) or not isinstance(plan_gens, (int, np.integer)) or plan_gens < 1:
+            raise InputError("plan_gens", plan_gens, "must be an integer >= 1 (GA generations of base=plan)")
         if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float))
                                        or not math.isfinite(time_limit) or time_limit <= 0):
             raise InputError("time_limit", time_limit, "must be a finite number of seconds > 0, or omitted")
@@ -118,8 +127,12 @@ class LookaheadPlanner(OnlinePlanner):
         self.seed, self.time_limit = int(seed), time_limit
         self.config = SimConfig()
         """The rules the model plays by: the paper's (CCT on, its parameters)."""
-        self.rule = EarliestStartPlanner() if base == "earliest" else GreedyPlanner()
-        """The rule-based base policy (stateless; unused with ``base=policy``)."""
+        self.rule = GreedyPlanner() if base == "greedy" else EarliestStartPlanner()
+        """The rule-based base policy (stateless; unused with ``base=policy``; ``plan``'s fallback)."""
+        self.plan_gens = int(plan_gens)
+        self.follower = (PlanTeacher(GaPlanner(n_gen=self.plan_gens), fallback=self.rule)
+                         if base == "plan" else None)
+        """``base=plan``: the mission's plan (made at ``reset``) followed under the online rules."""
         self.policy = PolicyPlanner(path=path) if "policy" in (base, prior) else None
         """The learned policy: its per-UAV rows hold each UAV's OWN LSTM state and window."""
         self.instance: Instance | None = None
@@ -141,6 +154,8 @@ class LookaheadPlanner(OnlinePlanner):
             s["seed"] = self.seed
         if self.time_limit is not None:
             s["time_limit"] = self.time_limit
+        if self.base == "plan":
+            s["plan_gens"] = self.plan_gens
         return s
 
     def reset(self, instance: Instance, seed: int) -> None:
@@ -150,11 +165,16 @@ class LookaheadPlanner(OnlinePlanner):
         self.rule.reset(instance, seed)
         if self.policy is not None:
             self.policy.reset(instance, seed)
+        if self.follower is not None:
+            self.follower.reset(instance, seed)  # the GA: the same plan in every UAV (instance, seed)
 
     # ------------------------------------------------------------------ one decision
     def decide(self, view: UavView) -> int:
-        if view.instance is not self.instance:  # decide() without reset(): a new episode
-            self.reset(view.instance, 0)
+        if view.instance is not self.instance:
+            if self.instance is not None and view.instance.p > self.instance.p and view.instance.extends(self.instance):
+                self.instance = view.instance  # tasks requested at run time: the plan has none of them
+            else:  # decide() without reset(): a new episode
+                self.reset(view.instance, 0)
         u = int(view.uav)
         k = self.decisions.get(u, 0)
         self.decisions[u] = k + 1
@@ -205,6 +225,8 @@ class LookaheadPlanner(OnlinePlanner):
     def _base_action(self, view: UavView, probs: np.ndarray | None) -> int:
         if self.base == "policy":
             return int(np.argmax(probs))
+        if self.follower is not None:
+            return self.follower.decide(view)
         return self.rule.decide(view)
 
     def _candidates(self, view: UavView, legal: np.ndarray, base_action: int, probs: np.ndarray | None,
@@ -241,6 +263,8 @@ class LookaheadPlanner(OnlinePlanner):
         return round(cost, 9), round(float(finish), 9)
 
     def _playout_actor(self, u: int) -> OnlinePlanner:
+        if self.follower is not None:
+            return self.follower
         if self.base != "policy":
             return self.rule
         return self.policy.fork_for(u)
