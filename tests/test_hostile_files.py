@@ -278,7 +278,7 @@ def test_a_stale_or_corrupt_plan_cache_is_planned_again_and_a_fifo_there_does_no
     cache = tmp_path / "plans"
     teacher, fixed = _teacher(cache)
     teacher.reset(inst, 0)
-    (path,) = cache.iterdir()
+    (path,) = cache.glob("*.json")  # beside it, its lock file
     assert fixed.calls == 1
     teacher.reset(inst, 0)
     assert fixed.calls == 1  # reused

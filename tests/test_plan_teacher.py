@@ -110,8 +110,8 @@ def test_the_plan_cache_plans_each_episode_once(tmp_path):
     for _ in range(3):
         acts, _ = decisions(inst, PlanTeacher(Counting([[1, 0]]), cache_dir=str(tmp_path)))
         assert acts == [(0, 2), (0, 1), (0, 0)]
-    assert calls == [0] and len(list(tmp_path.iterdir())) == 1
-    next(tmp_path.iterdir()).write_text("{half a fi")      # a broken cache file is planned again
+    assert calls == [0] and len(list(tmp_path.glob("*.json"))) == 1
+    next(tmp_path.glob("*.json")).write_text("{half a fi")      # a broken cache file is planned again
     decisions(inst, PlanTeacher(Counting([[1, 0]]), cache_dir=str(tmp_path)))
     assert calls == [0, 0]
     t = planner_teacher(f"online:cache={tmp_path}/plans:dispatch")
@@ -122,6 +122,31 @@ def test_the_plan_cache_plans_each_episode_once(tmp_path):
         with pytest.raises(InputError) as e:
             planner_teacher(bad)
         assert e.value.field == field, e.value
+
+
+def test_processes_that_want_the_same_plan_at_once_plan_it_once(tmp_path):
+    """The UAV nodes of one host start together: the first to take the cache's lock plans,
+    the others wait and read its plan (flock: separate opens conflict, threads or processes)."""
+    import threading
+    import time
+
+    calls = []
+
+    class Slow(Fixed):
+        def plan(self, instance, seed, start=None):
+            calls.append(seed)
+            time.sleep(0.3)
+            return super().plan(instance, seed)
+
+    inst = one_uav()
+    got = []
+    threads = [threading.Thread(target=lambda: got.append(decisions(
+        inst, PlanTeacher(Slow([[1, 0]]), cache_dir=str(tmp_path)))[0])) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert calls == [0] and got == [[(0, 2), (0, 1), (0, 0)]] * 4
 
 
 def test_online_prefix_scores_an_offline_planner_under_the_online_rules():

@@ -79,6 +79,7 @@ class PlanTeacher(OnlinePlanner):
     def _cached(self, instance: Instance, seed: int) -> Plan:
         if not self.cache_dir:
             return self.planner.plan(instance, seed)
+        import fcntl
         import hashlib
         import json
         from pathlib import Path
@@ -90,16 +91,31 @@ class PlanTeacher(OnlinePlanner):
         key = json.dumps([instance_digest(instance), self.planner.name, self.planner.settings(), int(seed)],
                          sort_keys=True, default=str)
         path = Path(self.cache_dir) / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
-        try:  # the bounded reader: a FIFO, a device or an oversized file is refused at once
-            stored = read_json(path, "cache")
-            if isinstance(stored, dict) and stored.get("key") == key:
-                return Plan([[int(j) for j in seq] for seq in stored["sequences"]])
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # absent, unreadable, corrupt or stale: plan again (and overwrite it whole)
-        check_output(path, "plan cache")  # a FIFO, device, socket or folder there: refused before planning
-        plan = self.planner.plan(instance, seed)
+
+        def stored() -> Plan | None:
+            try:  # the bounded reader: a FIFO, a device or an oversized file is refused at once
+                found = read_json(path, "cache")
+                if isinstance(found, dict) and found.get("key") == key:
+                    return Plan([[int(j) for j in seq] for seq in found["sequences"]])
+            except (OSError, ValueError, KeyError, TypeError):
+                pass  # absent, unreadable, corrupt or stale: plan again (and overwrite it whole)
+            return None
+
+        plan = stored()
+        if plan is not None:
+            return plan
+        lock_path = path.with_suffix(".lock")
+        for where in (path, lock_path):  # a FIFO, device, socket or folder there: refused before planning
+            check_output(where, "plan cache")
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
+        # Processes that want the same plan at once (the UAV nodes of one host at the start)
+        # take turns: the first plans, the others read its plan.
+        with open(lock_path, "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            plan = stored()
+            if plan is None:
+                plan = self.planner.plan(instance, seed)
+                write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
         return plan
 
     def decide(self, view: UavView) -> int:

@@ -38,6 +38,9 @@ the measured best at the decision cost the project targets, docs/BENCHMARKS.md "
 - ``base``: ``earliest`` (default), ``greedy``, ``policy`` or ``plan``.
 - ``plan_gens``: ``base=plan``: the GA's generations (int >= 1, default 50; population 100),
   the plan's one-time cost in every UAV at the mission's start.
+- ``plan_cache``: ``base=plan``: a directory where the plan is kept by (instance, GA
+  settings, seed); the UAV processes of one host then make it once (the first plans, the
+  others wait and read it) and get the plan each would have made. The launcher sets it.
 - ``prior``: ``policy`` (default), ``base`` or ``uniform``.
 - ``path``: the policy file for ``base=policy`` or ``prior=policy`` (default the shipped one).
 - ``seed``: extra seed of the ``uniform`` prior (mixed with the episode seed and the UAV id).
@@ -109,7 +112,8 @@ class LookaheadPlanner(OnlinePlanner):
     name = "lookahead"
 
     def __init__(self, budget: int = 8, base: str = "earliest", prior: str = "policy", path: str | None = None,
-                 seed: int = 0, time_limit: float | None = None, plan_gens: int = 50):
+                 seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
+                 plan_cache: str | None = None):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
         if base not in BASES:
@@ -129,8 +133,10 @@ class LookaheadPlanner(OnlinePlanner):
         """The rules the model plays by: the paper's (CCT on, its parameters)."""
         self.rule = GreedyPlanner() if base == "greedy" else EarliestStartPlanner()
         """The rule-based base policy (stateless; unused with ``base=policy``; ``plan``'s fallback)."""
-        self.plan_gens = int(plan_gens)
-        self.follower = (PlanTeacher(GaPlanner(n_gen=self.plan_gens), fallback=self.rule)
+        if plan_cache is not None and (not isinstance(plan_cache, str) or not plan_cache):
+            raise InputError("plan_cache", plan_cache, "must be a directory name")
+        self.plan_gens, self.plan_cache = int(plan_gens), plan_cache
+        self.follower = (PlanTeacher(GaPlanner(n_gen=self.plan_gens), fallback=self.rule, cache_dir=plan_cache)
                          if base == "plan" else None)
         """``base=plan``: the mission's plan (made at ``reset``) followed under the online rules."""
         self.policy = PolicyPlanner(path=path) if "policy" in (base, prior) else None

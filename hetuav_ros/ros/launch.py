@@ -52,7 +52,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -61,6 +61,7 @@ from ..core.errors import HetuavError, InputError
 from ..core.files import read_json
 from ..core.instance_io import load_instance
 from ..core.model import MAX_T_LIMIT
+from ..planners.spec import format_spec, parse_spec
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX, STOP_SIGNAL
@@ -79,6 +80,17 @@ FORK_SERVER = "fork_server"
 """Process names besides ``uav_<id>`` (log files ``logs/<name>.log``)."""
 
 log = logging.getLogger("hetuav.launch")
+
+
+def with_plan_cache(planner: str, folder: Path) -> str:
+    """``lookahead`` with ``base=plan`` and no ``plan_cache``: the spec with ``folder`` as its
+    plan cache, so the UAV processes of one host make the mission's plan once (each would
+    make the same one) instead of once each. Any other spec is returned as it is."""
+    spec = parse_spec(planner)
+    if spec.inner is None and spec.name == "lookahead" and spec.options.get("base") == "plan" \
+            and "plan_cache" not in spec.options:
+        return format_spec(replace(spec, options={**spec.options, "plan_cache": str(folder)}))
+    return planner
 
 
 @dataclass(frozen=True)
@@ -255,7 +267,7 @@ class Swarm:
         if self.serve:  # no mission time limit (docs/SERVE.md); every node must agree (the digest)
             sim_config = {**(sim_config or {}), "t_limit": MAX_T_LIMIT}
         common = {"run_id": run_id, "instance": str(self.instance_path), "seed": int(seed),
-                  "planner": planner,
+                  "planner": with_plan_cache(planner, self.out.resolve() / "plans"),
                   "sim_config": json.dumps(sim_config or {}), "recording_id": recording_id or "",
                   "log_level": log_level}
         self.uav_params = common
