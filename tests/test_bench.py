@@ -311,3 +311,19 @@ def test_results_with_an_options_column_read_as_specs():
     planners = {r["planner"] for r in rows}
     assert {"ga:n_gen=50", "pso:n_gen=100", "cpsat:time_limit=15", "greedy"} <= planners
     assert any(r["gap_to_best"] for r in compute_gaps(rows))  # cpsat:time_limit=15 is the exact planner
+
+
+def test_the_decision_cost_charges_a_planners_start_once_and_per_uav():
+    """``bench_lookahead.py cost``: base=plan's GA runs at the mission's start (``reset``), not
+    in a decision; the table charges it to the decisions once per mission and once per UAV."""
+    from hetuav_ros.bench.lookahead import cost_table, run_specs
+
+    greedy, plan = run_specs("S1", [0], ["greedy", "lookahead:base=plan,plan_gens=2,budget=2"])
+    g, p = greedy.row(), plan.row()
+    assert g["start_cpu_s_mean"] < 0.05 < p["start_cpu_s_mean"]
+    n = plan.uavs[0]
+    assert p["cpu_ms_mean_start_once"] == pytest.approx(p["cpu_ms_mean"] + 1e3 * plan.start_cpu[0] / p["decisions"])
+    assert p["cpu_ms_mean_start_per_uav"] == pytest.approx(
+        p["cpu_ms_mean"] + 1e3 * n * plan.start_cpu[0] / p["decisions"])
+    table = cost_table([g, p])
+    assert table.count("\n") == 3 and "start CPU per mission" in table

@@ -41,12 +41,16 @@ class TimedPlanner(OnlinePlanner):
         self.clock = clock
         self.cpu: list[float] = []
         self.wall: list[float] = []
+        self.reset_cpu: list[float] = []
+        """CPU seconds of each ``reset`` (a planner's one-time work at the mission's start)."""
 
     def settings(self):
         return self.inner.settings()
 
     def reset(self, instance, seed):
+        c0 = self.clock()
         self.inner.reset(instance, seed)
+        self.reset_cpu.append(self.clock() - c0)
 
     def decide(self, view: UavView) -> int:
         c0, t0 = self.clock(), time.perf_counter()

@@ -34,12 +34,23 @@ class SpecRuns:
     success: list[float] = field(default_factory=list)
     decision_cpu: list[float] = field(default_factory=list)
     """CPU seconds of every decision, all episodes."""
+    start_cpu: list[float] = field(default_factory=list)
+    """CPU seconds of the planner's work at each episode's start (``reset``: base=plan's GA)."""
+    uavs: list[int] = field(default_factory=list)
+    """UAVs of each episode."""
 
     def row(self) -> dict:
         cpu = np.asarray(self.decision_cpu) * 1e3
+        start = np.asarray(self.start_cpu) * 1e3
+        # the start's work charged to the decisions: once per mission (one process, or the
+        # UAVs of one host sharing a plan cache) and once per UAV (every UAV makes it)
+        once = (cpu.sum() + start.sum()) / cpu.size
+        each = (cpu.sum() + (start * np.asarray(self.uavs)).sum()) / cpu.size
         return {"spec": self.spec, "episodes": len(self.makespan), "makespan": float(np.mean(self.makespan)),
                 "success": float(np.mean(self.success)), "decisions": int(cpu.size),
-                "cpu_ms_mean": float(cpu.mean()), "cpu_ms_p95": float(np.percentile(cpu, 95))}
+                "cpu_ms_mean": float(cpu.mean()), "cpu_ms_p95": float(np.percentile(cpu, 95)),
+                "start_cpu_s_mean": float(start.mean() / 1e3), "cpu_ms_mean_start_once": float(once),
+                "cpu_ms_mean_start_per_uav": float(each)}
 
 
 def run_specs(scenario: str, instances: Sequence[int], specs: Sequence[str], seed: int = 0,
@@ -55,6 +66,8 @@ def run_specs(scenario: str, instances: Sequence[int], specs: Sequence[str], see
             runs.makespan.append(float(s.metrics["makespan"]))
             runs.success.append(float(s.metrics["success_rate"]))
             runs.decision_cpu.extend(timed.cpu)
+            runs.start_cpu.append(sum(timed.reset_cpu))
+            runs.uavs.append(inst.n)
             if progress is not None:
                 progress(f"{testset_name(scenario, k)} {runs.spec}: makespan {s.metrics['makespan']:.2f}")
     return out
@@ -65,11 +78,16 @@ def cost_table(rows: list[dict]) -> str:
     and both as a ratio to the first row's."""
     ref = rows[0]
     lines = ["| spec | episodes | mean makespan | decisions | CPU/decision mean [ms] | p95 [ms] | "
-             "mean / first | p95 / first |", "|---|---|---|---|---|---|---|---|"]
+             "mean / first | p95 / first | start CPU per mission [s] | mean with the start once / per UAV [ms] "
+             "| / first |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        once, each = r.get("cpu_ms_mean_start_once", r["cpu_ms_mean"]), r.get("cpu_ms_mean_start_per_uav",
+                                                                               r["cpu_ms_mean"])
         lines.append(f"| `{r['spec']}` | {r['episodes']} | {r['makespan']:.2f} | {r['decisions']} | "
                      f"{r['cpu_ms_mean']:.2f} | {r['cpu_ms_p95']:.2f} | "
-                     f"{r['cpu_ms_mean'] / ref['cpu_ms_mean']:.1f}x | {r['cpu_ms_p95'] / ref['cpu_ms_p95']:.1f}x |")
+                     f"{r['cpu_ms_mean'] / ref['cpu_ms_mean']:.1f}x | {r['cpu_ms_p95'] / ref['cpu_ms_p95']:.1f}x | "
+                     f"{r.get('start_cpu_s_mean', 0.0):.2f} | {once:.2f} / {each:.2f} | "
+                     f"{once / ref['cpu_ms_mean']:.1f}x / {each / ref['cpu_ms_mean']:.1f}x |")
     return "\n".join(lines)
 
 
