@@ -61,7 +61,7 @@ from ..core.errors import HetuavError, InputError
 from ..core.files import read_json
 from ..core.instance_io import load_instance
 from ..core.model import MAX_T_LIMIT
-from ..planners.spec import format_spec, parse_spec
+from ..planners.spec import format_spec, parse_spec, planner_from_spec
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX, STOP_SIGNAL
@@ -420,6 +420,7 @@ class Swarm:
         """Start the world, then every UAV node."""
         t0 = time.monotonic()
         self.logs.mkdir(parents=True, exist_ok=True)
+        self._make_plan()
         world_params = dict(self.world_params)
         if self.record:
             world_params["record"] = self.part("world")
@@ -464,6 +465,18 @@ class Swarm:
                         d=inst.d, dim=inst.dim, domain_id=self.domain_id if self.uses_dds() else None,
                         discovery_server=self.discovery_server, zenoh_mode=mode, zenoh_connect=connect,
                         pid=os.getpid(), output_dir=str(self.out.resolve()))
+
+    def _make_plan(self) -> None:
+        """``lookahead`` with ``base=plan``: make the mission's plan into the plan cache before
+        the nodes start, by the nodes' own code (``LookaheadPlanner.reset``), so each node reads
+        the plan it would have made instead of making it while its peers discover one another."""
+        spec = self.uav_params["planner"]
+        parsed = parse_spec(spec)
+        if parsed.name != "lookahead" or parsed.options.get("base") != "plan":
+            return
+        t0 = time.process_time()
+        planner_from_spec(spec).reset(load_instance(self.instance_path), self.seed)
+        log.info("made the mission's plan (%s) in %.1f s of CPU", spec, time.process_time() - t0)
 
     def _write_endpoint(self) -> None:
         path = self.endpoint_path or default_endpoint_path()
