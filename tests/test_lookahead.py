@@ -217,7 +217,8 @@ def test_a_stale_or_partial_view_still_gets_a_legal_decision():
 
 
 # ---------------------------------------------------------------- decentralised, per-UAV state
-@pytest.mark.parametrize("spec", ["lookahead:budget=4", "lookahead:budget=3,prior=uniform,seed=2"])
+@pytest.mark.parametrize("spec", ["lookahead:budget=4", "lookahead:budget=3,prior=uniform,seed=2",
+                                  "lookahead:budget=3,base=plan,plan_gens=2"])
 def test_a_lockstep_swarm_decides_as_run_episode(spec):
     """One planner object per UAV agent, each deciding from its belief (broadcasts heard),
     gives exactly the schedule of one object deciding for the fleet from the simulator."""

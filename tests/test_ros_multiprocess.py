@@ -63,7 +63,8 @@ def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_ma
         assert sched.outcome["decisions"] <= logged <= dep["decisions"] + dep["rejected_decisions"] + 1
 
 
-def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(clean_machine):
+@pytest.mark.parametrize("spec", ["lookahead:budget=4", "lookahead:budget=4,base=plan,plan_gens=5"])
+def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(clean_machine, spec):
     """Over ROS 2, one process per node, lockstep: the look-ahead swarm's schedule is exactly
     ``run_episode``'s, and metrics.json carries every UAV's decision wall / CPU time."""
     from hetuav_ros.core.instance_io import load_instance
@@ -72,7 +73,7 @@ def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(cl
     from hetuav_ros.planners import run_episode
     from hetuav_ros.planners.spec import planner_from_spec
 
-    out, spec = clean_machine / "run", "lookahead:budget=4"
+    out = clean_machine / "run"
     cmd = [sys.executable, str(LAUNCH), "--scenario", "S1", "--seed", "0", "--planner", spec,
            "--time-mode", "lockstep", "-o", str(out), "--timeout", "120"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
@@ -102,6 +103,8 @@ def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(cl
         assert 0 < x["median"] <= x["p95"] <= x["max"], (what, x)
     assert timing["cpu"]["max"] <= timing["wall"]["max"] + 1.0  # thread CPU cannot outrun the wall clock
     assert "decision in the UAV, wall, median / p95 / max" in r.stdout
+    if "base=plan" in spec:  # the launcher made the plan; the nodes read it (one plan, one lock file)
+        assert len(list((out / "plans").glob("*.json"))) == 1
 
 
 def test_ctrl_c_stops_every_process(clean_machine):
