@@ -191,6 +191,46 @@ def hostile_requests(inst, n: int, rng: np.random.Generator, accepted: str) -> l
     return out
 
 
+def test_a_retried_request_adds_its_task_once_and_is_told_again():
+    """A client that heard no answer sends the same request again (same id, same fields): the
+    world adds the task once and repeats, in order, every state it told for the request; the
+    id with other fields is a ``duplicate``; a retry of a rejected request gets its rejection."""
+    inst = load_testset("S1")[2]
+    bus, world, uavs = mission(inst)
+    client = Client(bus, inst)
+    req = dict(request="r", op="add", position=[0.5, 0.5], requirement=[1] + [0] * (inst.d - 1), duration=1.0)
+    bad = dict(request="u", op="add", position=[0.5, 0.5], requirement=(inst.uav_skills.sum(axis=0) + 1).tolist(),
+               duration=1.0)
+    stage, told = [], []
+
+    def on_round():
+        if world.idle and not stage:
+            stage.append("sent")
+            client.send(**req)
+            client.send(**bad)
+        elif stage == ["sent"] and world.sim.inst.p == inst.p + 1 and world.idle:  # the task is done
+            stage.append("retried")
+            told.append([(s.state, s.task, s.t) for s in client.states if s.request == "r"])
+            n = len(client.states)
+            client.send(**req)
+            client.send(**bad)
+            client.send(**dict(req, duration=2.0))
+            bus.pump()
+            told.append([(s.state, s.task, s.t, s.reason.split(":")[0]) for s in client.states[n:]])
+            assert world.sim.inst.p == inst.p + 1 and world.idle
+            world.stop()
+
+    drive(world, uavs, spin(bus, world), on_round=on_round, max_wall=120)
+    first, again = told
+    assert [s[0] for s in first] == ["accepted", "open", "running", "done"]
+    assert again[:4] == [(*s, "") for s in first]
+    assert [(s[0], s[3]) for s in again[4:]] == [("rejected", "uncoverable"), ("rejected", "duplicate")]
+    assert [r["request"] for r in world.schedule.requested] == ["r"]
+    assert world.service_summary()["requests_rejected"] == {"uncoverable": 1, "duplicate": 1}
+    seqs = [s.seq for s in client.states]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # a repeated state is a new message
+
+
 def test_a_thousand_hostile_requests_change_nothing():
     inst = load_testset("S1")[3]
     bus, world, uavs = mission(inst)

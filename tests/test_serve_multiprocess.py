@@ -47,6 +47,12 @@ def tool(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:
     return subprocess.run([*HETUAV, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
+def world_log(out: Path) -> str:
+    """The end of the world's log, for a failure's message."""
+    logs = sorted((out / "logs").glob("world*")) if (out / "logs").is_dir() else []
+    return "".join(f"\n--- {f.name}\n" + f.read_text(errors="replace")[-3000:] for f in logs)
+
+
 @pytest.mark.parametrize("transport", ["ros2", "zenoh"])
 def test_serve_add_three_tasks_with_the_cli_then_sigint(clean_machine, transport):
     if transport == "zenoh":
@@ -62,12 +68,12 @@ def test_serve_add_three_tasks_with_the_cli_then_sigint(clean_machine, transport
         assert endpoint["transport"] == transport and endpoint["pid"] == launcher.pid
         where = ["--endpoint", str(ep)]
         a = tool("task", "add", "--position", "0.3,0.6", "--requirement", "1,1,0", "--duration", "1.5", "--wait",
-                 *where)
-        assert a.returncode == 0, a.stdout + a.stderr
+                 "--timeout", "80", *where)
+        assert a.returncode == 0, a.stdout + a.stderr + world_log(out)
         assert a.stdout.splitlines()[0].startswith("task 5 accepted") and "task 5 done" in a.stdout
         b = tool("task", "add", "--position", "0.7,0.4", "--requirement", "0,1,0", "--duration", "1", "--wait",
-                 *where)
-        assert b.returncode == 0 and "task 6 done" in b.stdout, b.stdout + b.stderr
+                 "--timeout", "80", *where)
+        assert b.returncode == 0 and "task 6 done" in b.stdout, b.stdout + b.stderr + world_log(out)
         c = tool("task", "add", "--position", "0.5,0.5", "--requirement", "0,0,1", "--duration", "1", *where)
         assert c.returncode == 1 and "rejected: uncoverable" in c.stderr, c.stdout + c.stderr
         bad = tool("task", "add", "--position", "0.5", "--requirement", "0,1,0", "--duration", "1", *where)

@@ -52,18 +52,27 @@ def _client(ep):
     return client
 
 
-def _follow(client, request: str, wait: bool, timeout: float | None, success: str) -> int:
-    """Print the answers to ``request`` as they come; the exit status (module help): with
+def _follow(client, msg, wait: bool, timeout: float | None, success: str, clock=time.monotonic) -> int:
+    """Send ``msg`` and print the answers as they come; the exit status (module help): with
     ``wait``, 0 once the task reaches ``success`` (``done`` for an add, ``cancelled`` for a
-    cancel), 1 at any other end."""
-    seen = 0
-    end = None if timeout is None else time.monotonic() + timeout
-    accepted = False
+    cancel), 1 at any other end. Until the world answers, the request goes again every
+    ``RESEND_S`` (the world answers a retry with what it told: a lost request or a lost answer
+    costs a second, not the wait); once accepted, the fleet status backs the task states up:
+    a final state it shows that no task state told is asked for again, and believed after
+    three retries. A world silent for ``SILENCE_S`` (no fleet status) is gone. ``clock``:
+    monotonic seconds (``client.silent_for`` keeps the same clock)."""
+    from ..ros.client import RESEND_S, SILENCE_S
+
+    request = msg.request
+    start = last_send = clock()
+    client.send(msg)
+    end = None if timeout is None else start + timeout
+    seen, task, noted, behind_since = 0, None, False, None
     while True:
         answers = client.answers(request)
         for s in answers[seen:]:
             if s.state == "accepted":
-                accepted = True
+                task = s.task
                 print(s.task if not wait else f"task {s.task} accepted at t={s.t:.3f}", flush=True)
             elif s.state == "rejected":
                 sys.stderr.write(f"hetuav: rejected: {s.reason}\n")
@@ -73,10 +82,28 @@ def _follow(client, request: str, wait: bool, timeout: float | None, success: st
                 if s.state in FINAL:
                     return EXIT_OK if s.state == success else EXIT_INVALID
         seen = len(answers)
-        if accepted and not wait:
+        if task is not None and not wait:
             return EXIT_OK
-        if end is not None and time.monotonic() > end:
-            what = "done" if accepted else "an answer"
+        now = clock()
+        shown = client.fleet_state(task) if task is not None else None
+        behind_since = (behind_since or now) if shown in FINAL else None
+        if wait and behind_since is not None and now - behind_since > 3 * RESEND_S:
+            print(f"task {task} {shown} (fleet status)", flush=True)  # the retries brought no task state
+            return EXIT_OK if shown == success else EXIT_INVALID
+        if (task is None or behind_since is not None) and now - last_send >= RESEND_S:
+            client.send(msg)
+            last_send = now
+        fleet = client.fleet
+        if task is None and not noted and fleet is not None and fleet.phase == "discovery":
+            noted = True
+            sys.stderr.write("hetuav: the swarm is still discovering its UAVs; the request applies when the "
+                             "mission starts (t = 0)\n")
+        if client.silent_for() > SILENCE_S:
+            sys.stderr.write(f"hetuav: no word from the world for {SILENCE_S:g} s (no fleet status): is the swarm "
+                             f"still up?\n")
+            return EXIT_INVALID
+        if end is not None and now > end:
+            what = "the end of its task" if task is not None else "an answer"
             sys.stderr.write(f"hetuav: no {what} to request {request} within {timeout:g} s\n")
             return EXIT_INVALID
         client.spin(0.05)
@@ -102,8 +129,7 @@ def cmd_task_add(args: argparse.Namespace) -> int:
     msg = TaskRequest(run=ep.run_id, request=request, op="add", position=position, requirement=requirement,
                       duration=float(args.duration))
     with _client(ep) as client:
-        client.send(msg)
-        return _follow(client, request, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S), "done")
+        return _follow(client, msg, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S), "done")
 
 
 def cmd_task_cancel(args: argparse.Namespace) -> int:
@@ -113,10 +139,9 @@ def cmd_task_cancel(args: argparse.Namespace) -> int:
     if args.task < 0:
         raise CliError(f"ID = {args.task}: task ids are integers >= 0")
     request = args.id or f"cancel-{uuid.uuid4().hex[:10]}"
+    msg = TaskRequest(run=ep.run_id, request=request, op="cancel", task=args.task)
     with _client(ep) as client:
-        client.send(TaskRequest(run=ep.run_id, request=request, op="cancel", task=args.task))
-        return _follow(client, request, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S),
-                       "cancelled")
+        return _follow(client, msg, args.wait, args.timeout or (None if args.wait else ANSWER_TIMEOUT_S), "cancelled")
 
 
 def fleet_table(fleet) -> str:

@@ -17,6 +17,10 @@ from .messages import Codec, FleetStatus, MessageRejected, TaskRequest, TaskStat
 
 JOIN_TIMEOUT_S = 20.0
 """Seconds to wait until the world's request reader is matched (DDS discovery or Zenoh)."""
+RESEND_S = 1.0
+"""A request not answered yet is sent again this often (the world answers a retry with what it told)."""
+SILENCE_S = 15.0
+"""The world publishes its fleet status every second: this long without a word from it, it is gone."""
 
 
 class NoSwarm(HetuavError):
@@ -32,6 +36,8 @@ class SwarmClient:
         self.states: list[TaskState] = []
         self.fleet: FleetStatus | None = None
         self.refused = 0
+        self.heard = time.monotonic()
+        """When the world last said anything (a task state or a fleet status), monotonic seconds."""
         self._close: Callable[[], None] = lambda: None
         self.tr: Transport = self._open()
         self.tr.subscribe(TOPIC_TASK_STATES, self._on_state)
@@ -82,6 +88,8 @@ class SwarmClient:
             self.states.append(self.codec.decode_task_state(data))
         except MessageRejected:
             self.refused += 1
+            return
+        self.heard = time.monotonic()
 
     def _on_fleet(self, data: bytes) -> None:
         try:
@@ -89,6 +97,7 @@ class SwarmClient:
         except MessageRejected:
             self.refused += 1
             return
+        self.heard = time.monotonic()
         if self.fleet is None or msg.seq > self.fleet.seq:
             self.fleet = msg
 
@@ -115,7 +124,36 @@ class SwarmClient:
         self.tr.publish(TOPIC_REQUESTS, Codec.encode(request))
 
     def answers(self, request: str) -> list[TaskState]:
-        return [s for s in self.states if s.request == request]
+        """What was heard of ``request``, in order, each state once (a retry's answers repeat
+        them): the world's answer, then, once accepted, its task's states (an add's new task,
+        or the task a cancel names). A rejection after the acceptance is another sender's
+        reuse of the id (``duplicate``), not this request's."""
+        seen: set[tuple] = set()
+        out: list[TaskState] = []
+        task = after = None
+        for s in self.states:
+            if task is None:
+                if s.request != request:
+                    continue
+                if s.state == "accepted":
+                    task, after = s.task, s.seq
+            elif s.state == "rejected" or not (s.request == request or (s.task == task and s.seq > after)):
+                continue
+            key = (s.state, s.task, s.t, s.reason)
+            if key not in seen:
+                seen.add(key)
+                out.append(s)
+        return out
+
+    def silent_for(self) -> float:
+        """Seconds since the world last said anything."""
+        return time.monotonic() - self.heard
+
+    def fleet_state(self, task: int) -> str | None:
+        """The task's state in the latest fleet status (``None`` before one names it)."""
+        if self.fleet is None or not 0 <= task < len(self.fleet.tasks):
+            return None
+        return self.fleet.tasks[task].state
 
     def wait_fleet(self, timeout: float) -> FleetStatus | None:
         end = time.monotonic() + timeout

@@ -211,7 +211,8 @@ class TaskRequest(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema"
     run: _Str
     """Mission id (the endpoint file names it): a request for another mission is refused."""
     request: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
-    """The client's id of this request, unique in the mission (answers carry it)."""
+    """The client's id of this request, unique in the mission (answers carry it); the same
+    request sent again is a retry, answered with what was told (docs/SERVE.md)."""
     op: Literal["add", "cancel"]
     position: Annotated[list[float], msgspec.Meta(max_length=3)] = []
     """add: the task's position (dim coordinates in [0, 1])."""

@@ -282,6 +282,8 @@ class WorldAgent(WorldDiscovery, WorldService):
         now = self.tr.wall_time()
         if self.phase == "discovery":
             self._discover(now)
+            if self.phase == "discovery" and not self.finished:
+                self._publish_fleet(now)  # tools see the swarm starting
             return
         for u, since in list(self.lost_since.items()):
             if now - since >= self.death_grace:

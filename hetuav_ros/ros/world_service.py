@@ -4,8 +4,10 @@ A part of ``WorldAgent`` (as ``WorldDiscovery`` is), kept apart because it is it
 protocol (docs/SERVE.md):
 
 - Requests (``TaskRequest`` on ``task_requests``): the codec checks them against the
-  mission (``Codec.decode_request``), then the world: a request id seen before is a
-  ``duplicate``; an ``add`` that the alive UAVs together cannot cover is ``uncoverable``; a
+  mission (``Codec.decode_request``), then the world. Requests are idempotent by their id:
+  the same request sent again (a client's retry: same id, same fields) changes nothing and
+  is answered with every state told for it so far; the id again with other fields is a
+  ``duplicate``. An ``add`` that the alive UAVs together cannot cover is ``uncoverable``; a
   ``cancel`` of a task that does not exist is ``unknown_task``, of one that started or is
   over ``not_cancellable``; after the mission, ``mission_over``. A refused request changes
   nothing. An accepted ``add`` goes into the simulator (``Simulator.add_task``) stamped with
@@ -29,6 +31,7 @@ import json
 import math
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from ..core.errors import HetuavError
@@ -53,7 +56,8 @@ class WorldService:
         self.serve = bool(serve)
         self.stop_requested = False
         self.idle = False
-        self.request_ids: set[str] = set()
+        self.requests: dict[str, TaskRequest] = {}     # request id -> the request, as first heard
+        self.told: dict[str, list[TaskState]] = {}     # request id -> the states told for it, in order
         self.queued: list[TaskRequest] = []
         self.request_of: dict[int, str] = {}            # task id -> the request that added it
         self.request_log: dict[str, dict[str, Any]] = {}  # request id -> its times (metrics.json)
@@ -77,13 +81,19 @@ class WorldService:
             self._reject(_request_id(data), e.reason, e.detail)
             return
         self.msgs.accept(f"request_{req.op}")
-        if req.request in self.request_ids:
-            self._reject(req.request, "duplicate", f"request id {req.request!r} was seen before")
+        first = self.requests.get(req.request)
+        if first is not None:
+            if first == req:  # a retry: tell again what was told
+                for state in self.told.get(req.request, ()):
+                    self._publish_task_state(state)
+            else:
+                self._reject(req.request, "duplicate", f"request id {req.request!r} was seen before with "
+                                                       "other fields")
             return
         if self.finished:
             self._reject(req.request, "mission_over", "the mission has ended")
             return
-        self.request_ids.add(req.request)
+        self.requests[req.request] = req
         if self.phase != "running":
             self.queued.append(req)  # applied when the mission starts
             return
@@ -155,10 +165,14 @@ class WorldService:
     def _tell(self, request: str, state: str, task: int, t: float, reason: str = "") -> None:
         if state == "accepted":
             self.service_counts["accepted"] += 1
+        msg = TaskState(run=self.run, seq=1, t=float(t), state=state, request=request, task=task, reason=reason)
+        if request in self.requests:
+            self.told.setdefault(request, []).append(msg)
+        self._publish_task_state(msg)
+
+    def _publish_task_state(self, msg: TaskState) -> None:
         self.task_seq += 1
-        msg = TaskState(run=self.run, seq=self.task_seq, t=float(t), state=state, request=request, task=task,
-                        reason=reason)
-        self.tr.publish(TOPIC_TASK_STATES, self.codec.encode(msg))
+        self.tr.publish(TOPIC_TASK_STATES, self.codec.encode(msgspec.structs.replace(msg, seq=self.task_seq)))
 
     # ================================================================== states out
     def _announce_tasks(self, now: float) -> None:
