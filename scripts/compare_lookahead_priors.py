@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The look-ahead (its defaults) with one policy file as prior against another, on the same
+"""The look-ahead (base=earliest, its other defaults) with one policy file as prior against another, on the same
 confirmation episodes (training seeds 950 000 + k; never the test sets).
 
     .venv/bin/python scripts/compare_lookahead_priors.py policies/hetuav_policy.npz runs/x/best.npz \
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
             seed = a.first_seed + k
             inst = generate_scenario(sc, seed)
             for p in ms:
-                ms[p].append(run_episode(inst, get_planner("lookahead", path=p), seed=seed).metrics["makespan"])
+                ms[p].append(run_episode(inst, get_planner("lookahead", base="earliest", path=p), seed=seed).metrics["makespan"])
         ref, cand = np.array(ms[a.reference]), np.array(ms[a.candidate])
         d = (cand - ref) / ref * 100
         se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")

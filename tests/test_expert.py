@@ -25,11 +25,11 @@ SAMPLE = Path(__file__).parent / "data" / "expert_sample"
 
 
 def test_the_labels_are_what_the_policy_builds_for_the_same_view_and_rebuild_its_lstm():
-    la = make_labeller("lookahead")
+    la = make_labeller("lookahead:base=earliest")
     m = label_mission(la, "S1", "paper", 17)
     inst = generate_scenario("S1", 17, fleet="paper")
     # the mission is the one run_episode flies with the look-ahead
-    assert m.makespan == run_episode(inst, LookaheadPlanner(), seed=17).metrics["makespan"]
+    assert m.makespan == run_episode(inst, LookaheadPlanner(base="earliest"), seed=17).metrics["makespan"]
     cfg = la.policy.cfg
     net = NumpyPolicy.from_checkpoint(load_checkpoint(la.policy.path))
     builders = [ObservationBuilder(inst, cfg.window, cfg.time_scale) for _ in range(inst.n)]

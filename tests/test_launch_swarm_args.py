@@ -55,11 +55,12 @@ def test_serve_options_are_checked(tmp_path, args, named):
 
 
 def test_the_plan_base_gets_the_mission_folders_plan_cache(tmp_path):
-    """lookahead:base=plan without plan_cache: the nodes share one under the mission folder;
+    """lookahead with base=plan (the default) without plan_cache: the nodes share one under the mission folder;
     a cache given, or any other spec, is passed on as it is."""
     from hetuav_ros.ros.launch import with_plan_cache
 
     assert with_plan_cache("lookahead:base=plan,budget=4", tmp_path) == \
         f"lookahead:base=plan,budget=4,plan_cache={tmp_path}"
-    for spec in ("lookahead", "lookahead:base=earliest", "lookahead:base=plan,plan_cache=/x", "online:ga", "policy"):
+    assert with_plan_cache("lookahead", tmp_path) == f"lookahead:plan_cache={tmp_path}"  # plan: the default base
+    for spec in ("lookahead:base=earliest", "lookahead:base=plan,plan_cache=/x", "online:ga", "policy"):
         assert with_plan_cache(spec, tmp_path) == spec

@@ -94,7 +94,7 @@ def test_a_play_out_on_the_model_equals_the_play_out_on_the_world():
 def test_the_model_never_touches_the_world():
     sim = Simulator(generate_scenario("S1", 1), seed=0)
     before = sim.fork()
-    LookaheadPlanner(budget=8).decide(sim.view())
+    LookaheadPlanner(budget=8, base="earliest").decide(sim.view())
     assert same_view(sim.view(), before.view()) and sim.decisions == before.decisions
 
 
@@ -171,7 +171,7 @@ def test_never_worse_than_its_base_here_and_better_somewhere():
     for seed in range(3):
         inst = generate_scenario("S1", 40 + seed)
         base = run_episode(inst, get_planner("earliest")).metrics["makespan"]
-        got = run_episode(inst, LookaheadPlanner(budget=16)).metrics["makespan"]
+        got = run_episode(inst, LookaheadPlanner(budget=16, base="earliest")).metrics["makespan"]
         diffs.append(got - base)
     assert max(diffs) <= 1e-9 and min(diffs) < -0.5
 
@@ -179,8 +179,8 @@ def test_never_worse_than_its_base_here_and_better_somewhere():
 @pytest.mark.parametrize("prior", ["base", "uniform"])
 def test_seeds_reproduce(prior):
     inst = generate_scenario("S1", 6)
-    a = run_episode(inst, LookaheadPlanner(budget=3, prior=prior, seed=4), seed=3)
-    b = run_episode(inst, LookaheadPlanner(budget=3, prior=prior, seed=4), seed=3)
+    a = run_episode(inst, LookaheadPlanner(budget=3, prior=prior, seed=4, plan_gens=2), seed=3)
+    b = run_episode(inst, LookaheadPlanner(budget=3, prior=prior, seed=4, plan_gens=2), seed=3)
     assert without_planner(a) == without_planner(b)
 
 
@@ -192,7 +192,7 @@ def test_the_policy_prior_and_base_run(policy_file):
 
 def test_a_stale_or_partial_view_still_gets_a_legal_decision():
     rng = np.random.default_rng(0)
-    planner = LookaheadPlanner(budget=4)
+    planner = LookaheadPlanner(budget=4, plan_gens=2)
     decided = 0
     for sim, v in views_of(generate_scenario("S2", 8)):
         if decided >= 25:
@@ -217,7 +217,8 @@ def test_a_stale_or_partial_view_still_gets_a_legal_decision():
 
 
 # ---------------------------------------------------------------- decentralised, per-UAV state
-@pytest.mark.parametrize("spec", ["lookahead:budget=4", "lookahead:budget=3,prior=uniform,seed=2",
+@pytest.mark.parametrize("spec", ["lookahead:budget=4,base=earliest",
+                                  "lookahead:budget=3,base=earliest,prior=uniform,seed=2",
                                   "lookahead:budget=3,base=plan,plan_gens=2"])
 def test_a_lockstep_swarm_decides_as_run_episode(spec):
     """One planner object per UAV agent, each deciding from its belief (broadcasts heard),
@@ -252,18 +253,18 @@ def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
 
 
 def test_settings_name_what_was_searched():
-    s = LookaheadPlanner(budget=4, prior="uniform", seed=3).settings()
+    s = LookaheadPlanner(budget=4, base="earliest", prior="uniform", seed=3).settings()
     assert s == {"budget": 4, "base": "earliest", "prior": "uniform", "seed": 3}
     d = LookaheadPlanner().settings()
     assert d.pop("path").endswith("hetuav_policy.npz")
-    assert d == {"budget": 8, "base": "earliest", "prior": "policy"}
+    assert d == {"budget": 8, "base": "plan", "prior": "policy", "plan_gens": 50}
     p = LookaheadPlanner(base="plan", plan_gens=7, prior="base").settings()
     assert p == {"budget": 8, "base": "plan", "prior": "base", "plan_gens": 7}
 
 
 def test_a_decision_with_one_legal_action_plays_nothing_out():
     inst = line_of_three()
-    planner = LookaheadPlanner(budget=16)
+    planner = LookaheadPlanner(budget=16, base="earliest")
     s = run_episode(inst, planner)
     assert s.metrics["makespan"] == pytest.approx(16.0)
     # 4 decisions: 3 legal, 2 legal, then 1 and the way home (1 each): 3 + 2 play-outs
@@ -275,8 +276,8 @@ def test_the_labelling_hook_leaves_every_decision_unchanged(scenario, seed, prio
     """observer + exact_costs (the expert labeller's settings) give the same schedule, and
     each record's action is the search's argmin of (cost, finish, search order)."""
     inst = generate_scenario(scenario, seed)
-    plain = run_episode(inst, LookaheadPlanner(prior=prior), seed=seed)
-    hooked = LookaheadPlanner(prior=prior)
+    plain = run_episode(inst, LookaheadPlanner(base="earliest", prior=prior), seed=seed)
+    hooked = LookaheadPlanner(base="earliest", prior=prior)
     records = []
     hooked.observer = records.append
     hooked.exact_costs = True
@@ -293,7 +294,7 @@ def test_the_labelling_hook_leaves_every_decision_unchanged(scenario, seed, prio
         best = min(range(len(r.candidates)), key=lambda i: (r.costs[i], r.finishes[i], i))
         assert r.candidates[best] == r.action
     # the pruned search reports inf for the play-outs it cut, and still the same decisions
-    pruned = LookaheadPlanner(prior=prior)
+    pruned = LookaheadPlanner(base="earliest", prior=prior)
     cut = []
     pruned.observer = cut.append
     assert without_planner(run_episode(inst, pruned, seed=seed)) == without_planner(plain)

@@ -63,7 +63,7 @@ def test_kill_a_uav_mid_mission_it_is_noticed_and_the_mission_completes(clean_ma
         assert sched.outcome["decisions"] <= logged <= dep["decisions"] + dep["rejected_decisions"] + 1
 
 
-@pytest.mark.parametrize("spec", ["lookahead:budget=4", "lookahead:budget=4,base=plan,plan_gens=5"])
+@pytest.mark.parametrize("spec", ["lookahead:budget=4,base=earliest", "lookahead:budget=4,base=plan,plan_gens=5"])
 def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(clean_machine, spec):
     """Over ROS 2, one process per node, lockstep: the look-ahead swarm's schedule is exactly
     ``run_episode``'s, and metrics.json carries every UAV's decision wall / CPU time."""

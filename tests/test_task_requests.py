@@ -177,7 +177,8 @@ def test_observation_builder_grows_and_keeps_its_history():
     assert grown.task_visible[-1, 2] and grown.mask[-1, 2]
 
 
-@pytest.mark.parametrize("name", ["greedy", "earliest", "policy", "lookahead:budget=2"])
+@pytest.mark.parametrize("name", ["greedy", "earliest", "policy", "lookahead:budget=2,base=earliest",
+                                  "lookahead:budget=2,plan_gens=2"])
 def test_online_planners_take_requested_tasks(name):
     from hetuav_ros.core.testsets import load_testset
     base = load_testset("S1")[0]

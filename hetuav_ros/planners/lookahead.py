@@ -30,12 +30,12 @@ intentions built from what they broadcast):
    choice wins a tie). With the base's action among the candidates and an exact model this
    is never worse than the base policy (the rollout's cost improvement property).
 
-Options (planner spec ``lookahead:budget=8,base=earliest,prior=policy,...``; the defaults are
+Options (planner spec ``lookahead:budget=8,base=plan,prior=policy,...``; the defaults are
 the measured best at the decision cost the project targets, docs/BENCHMARKS.md "Look-ahead"):
 
 - ``budget``: play-outs per decision (int >= 0; default 8). 0 or 1: the base policy's
   action, no search. A decision with one legal action costs nothing.
-- ``base``: ``earliest`` (default), ``greedy``, ``policy`` or ``plan``.
+- ``base``: ``plan`` (default), ``earliest``, ``greedy`` or ``policy``.
 - ``plan_gens``: ``base=plan``: the GA's generations (int >= 1, default 50; population 100),
   the plan's one-time cost in every UAV at the mission's start.
 - ``plan_cache``: ``base=plan``: a directory where the plan is kept by (instance, GA
@@ -80,6 +80,7 @@ from .policy import PolicyPlanner
 from .simple import EarliestStartPlanner, GreedyPlanner
 
 BASES = ("greedy", "earliest", "policy", "plan")
+DEFAULT_BASE = "plan"
 PRIORS = ("base", "policy", "uniform")
 
 
@@ -111,7 +112,7 @@ class SearchRecord:
 class LookaheadPlanner(OnlinePlanner):
     name = "lookahead"
 
-    def __init__(self, budget: int = 8, base: str = "earliest", prior: str = "policy", path: str | None = None,
+    def __init__(self, budget: int = 8, base: str = DEFAULT_BASE, prior: str = "policy", path: str | None = None,
                  seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
                  plan_cache: str | None = None):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:

@@ -1,8 +1,9 @@
 """The expert labeller: missions on training seeds flown by the look-ahead, every decision kept
 (torch-free). Entry point: ``scripts/train.py expert-label`` (= ``hetuav train expert-label``).
 
-Every UAV of a mission decides with ``lookahead`` (default options; the learned policy as
-prior), exactly as ``run_episode`` would fly it (same schedule: tested). At each decision the
+Every UAV of a mission decides with ``lookahead`` (``base=earliest``, its other options at
+their defaults, the learned policy as prior: labels without a GA plan per mission), exactly
+as ``run_episode`` would fly it (same schedule: tested). At each decision the
 planner's ``observer`` hook hands over its ``SearchRecord`` and the labeller keeps:
 
 - the network input of that decision, **the frame the policy's own inference built**: the
@@ -67,8 +68,8 @@ class LabelConfig:
     """Everything one labelling run depends on (``--help`` lists them)."""
 
     dataset: str = _f("runs/expert/main", "dataset folder (made if absent; appended to if present)")
-    planner: str = _f("lookahead", "the labelling planner, a lookahead spec (lookahead:budget=8,...); its policy "
-                                   "is --policy")
+    planner: str = _f("lookahead:base=earliest", "the labelling planner, a lookahead spec (lookahead:budget=8,...); "
+                                                 "its policy is --policy")
     policy: str = _f("", "policy file of the look-ahead's prior (and base=policy); default the shipped one")
     streams: str = _f("S1,S2,S3,S4,SP", "missions to label, round robin: SCENARIO or SCENARIO/FLEET, comma "
                                         "separated (fleet families: paper, specialists, mixed)")
