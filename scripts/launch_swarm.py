@@ -327,7 +327,8 @@ def main(argv=None) -> int:
         return EXIT_DEPLOYMENT
     summary["kills"] = result.kills
     summary["processes"] = {"started_s": round(result.started_s, 3), "spawn": swarm.spawn, "uav_exit_codes": {
-        f"uav_{u}": c for u, c in result.uav_exit_codes.items()}}
+        f"uav_{u}": c for u, c in result.uav_exit_codes.items()},
+        "plan_cpu_s": None if swarm.plan_cpu_s is None else round(swarm.plan_cpu_s, 3)}
     summary["transport"] = {"kind": args.transport, "dds_discovery": swarm.discovery_server or "simple",
                             "zenoh_router": args.zenoh_router,
                             "zenoh_connect": args.zenoh_connect,
@@ -358,16 +359,18 @@ def print_report(summary: dict, out: Path, record: Path | None) -> None:
     def med_p95_max(x: dict | None) -> str:
         return "-" if not x else " / ".join(format_number(x[k]) for k in ("median", "p95", "max")) + " ms"
 
-    rows = [["discovery (all UAVs, full mesh)", f"{format_number(dep['discovery_s'])} s"],
-            ["mission wall time", f"{format_number(dep['wall_s'])} s"],
-            ["decisions (refused and retaken)", f"{dep['decisions']} ({dep['rejected_decisions']})"],
-            ["free -> world received, median / p99", f"{format_number(lat['median'])} / {format_number(lat['p99'])} ms"],
-            ["  the same after t = 0", f"{format_number(lat['after_start']['median'])} / {format_number(lat['after_start']['p99'])} ms"],
-            [f"decision in the UAV, wall, median / p95 / max ({timing.get('decisions', 0)})",
-             med_p95_max(timing.get("wall"))],
-            ["  the same, CPU", med_p95_max(timing.get("cpu"))],
-            ["CCT deadlines agreeing / differing", f"{dep['cct']['agree']} / {dep['cct']['mismatch']}"],
-            ["messages dropped", str(summary["messages"]["rejected_total"])]]
+    plan_s = summary["processes"].get("plan_cpu_s")
+    rows = [] if plan_s is None else [["the common plan, made before the nodes (CPU)", f"{format_number(plan_s)} s"]]
+    rows += [["discovery (all UAVs, full mesh)", f"{format_number(dep['discovery_s'])} s"],
+             ["mission wall time", f"{format_number(dep['wall_s'])} s"],
+             ["decisions (refused and retaken)", f"{dep['decisions']} ({dep['rejected_decisions']})"],
+             ["free -> world received, median / p99", f"{format_number(lat['median'])} / {format_number(lat['p99'])} ms"],
+             ["  the same after t = 0", f"{format_number(lat['after_start']['median'])} / {format_number(lat['after_start']['p99'])} ms"],
+             [f"decision in the UAV, wall, median / p95 / max ({timing.get('decisions', 0)})",
+              med_p95_max(timing.get("wall"))],
+             ["  the same, CPU", med_p95_max(timing.get("cpu"))],
+             ["CCT deadlines agreeing / differing", f"{dep['cct']['agree']} / {dep['cct']['mismatch']}"],
+             ["messages dropped", str(summary["messages"]["rejected_total"])]]
     for k in summary.get("kills", []):
         noticed = dep["failures_noticed"].get(f"uav_{k['uav']}")
         delay = f"noticed after {noticed['wall'] - k['wall']:.2f} s, failed at t={noticed['t']:.3f}" if noticed else \

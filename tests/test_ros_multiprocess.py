@@ -105,6 +105,9 @@ def test_lockstep_lookahead_reproduces_run_episode_and_reports_decision_times(cl
     assert "decision in the UAV, wall, median / p95 / max" in r.stdout
     if "base=plan" in spec:  # the launcher made the plan; the nodes read it (one plan, one lock file)
         assert len(list((out / "plans").glob("*.json"))) == 1
+        assert summary["processes"]["plan_cpu_s"] > 0 and "the common plan, made before the nodes" in r.stdout
+    else:
+        assert summary["processes"]["plan_cpu_s"] is None and not (out / "plans").exists()
 
 
 def test_ctrl_c_stops_every_process(clean_machine):

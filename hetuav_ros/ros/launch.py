@@ -291,6 +291,8 @@ class Swarm:
         self._reader: threading.Thread | None = None
         self.kill_log: list[dict[str, Any]] = []
         self.started_s = 0.0
+        self.plan_cpu_s: float | None = None
+        """CPU seconds the launcher spent making ``lookahead``'s common plan (None: no plan)."""
         self._closed = False
 
     # ---------------------------------------------------------------- processes
@@ -480,7 +482,8 @@ class Swarm:
             return
         t0 = time.process_time()
         planner_from_spec(spec).reset(load_instance(self.instance_path), self.seed)
-        log.info("made the mission's plan (%s) in %.1f s of CPU", spec, time.process_time() - t0)
+        self.plan_cpu_s = time.process_time() - t0
+        log.info("made the mission's plan (%s) in %.1f s of CPU", spec, self.plan_cpu_s)
 
     def _write_endpoint(self) -> None:
         path = self.endpoint_path or default_endpoint_path()
