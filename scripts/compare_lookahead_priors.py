@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""The look-ahead (base=earliest, its other defaults) with one policy file as prior against another, on the same
-confirmation episodes (training seeds 950 000 + k; never the test sets).
+"""The look-ahead (base=earliest, its other defaults) with one policy file as prior against
+another, on the same confirmation episodes (training seeds 950 000 + k; never the test sets).
 
     .venv/bin/python scripts/compare_lookahead_priors.py policies/hetuav_policy.npz runs/x/best.npz \
         --scenarios S1,S2,SP --episodes 12
@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
             seed = a.first_seed + k
             inst = generate_scenario(sc, seed)
             for p in ms:
-                ms[p].append(run_episode(inst, get_planner("lookahead", base="earliest", path=p), seed=seed).metrics["makespan"])
+                planner = get_planner("lookahead", base="earliest", path=p)
+                ms[p].append(run_episode(inst, planner, seed=seed).metrics["makespan"])
         ref, cand = np.array(ms[a.reference]), np.array(ms[a.candidate])
         d = (cand - ref) / ref * 100
         se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else float("nan")

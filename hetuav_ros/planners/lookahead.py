@@ -84,6 +84,12 @@ DEFAULT_BASE = "plan"
 PRIORS = ("base", "policy", "uniform")
 
 
+def makes_a_plan(spec) -> bool:
+    """Whether planner spec ``spec`` (a ``spec.PlannerSpec``) is a look-ahead that makes the
+    common plan at ``reset`` (``base=plan``, the default)."""
+    return spec.inner is None and spec.name == "lookahead" and spec.options.get("base", DEFAULT_BASE) == "plan"
+
+
 @dataclass(frozen=True)
 class SearchRecord:
     """What one decision's search saw and did (for the ``observer`` hook)."""

@@ -61,8 +61,8 @@ from ..core.errors import HetuavError, InputError
 from ..core.files import read_json
 from ..core.instance_io import load_instance
 from ..core.model import MAX_T_LIMIT
-from ..planners.lookahead import DEFAULT_BASE as LOOKAHEAD_BASE
-from ..planners.spec import PlannerSpec, format_spec, parse_spec, planner_from_spec
+from ..planners.lookahead import makes_a_plan
+from ..planners.spec import format_spec, parse_spec, planner_from_spec
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
 from ..transport.zenoh_config import free_tcp_port
 from .common import STATUS_PREFIX, STOP_SIGNAL
@@ -83,17 +83,12 @@ FORK_SERVER = "fork_server"
 log = logging.getLogger("hetuav.launch")
 
 
-def uses_a_plan(spec: PlannerSpec) -> bool:
-    """``lookahead`` with ``base=plan`` (its default)."""
-    return spec.inner is None and spec.name == "lookahead" and spec.options.get("base", LOOKAHEAD_BASE) == "plan"
-
-
 def with_plan_cache(planner: str, folder: Path) -> str:
     """``lookahead`` with ``base=plan`` and no ``plan_cache``: the spec with ``folder`` as its
     plan cache, so the UAV processes of one host make the mission's plan once (each would
     make the same one) instead of once each. Any other spec is returned as it is."""
     spec = parse_spec(planner)
-    if uses_a_plan(spec) and "plan_cache" not in spec.options:
+    if makes_a_plan(spec) and "plan_cache" not in spec.options:
         return format_spec(replace(spec, options={**spec.options, "plan_cache": str(folder)}))
     return planner
 
@@ -478,7 +473,7 @@ class Swarm:
         the nodes start, by the nodes' own code (``LookaheadPlanner.reset``), so each node reads
         the plan it would have made instead of making it while its peers discover one another."""
         spec = self.uav_params["planner"]
-        if not uses_a_plan(parse_spec(spec)):
+        if not makes_a_plan(parse_spec(spec)):
             return
         t0 = time.process_time()
         planner_from_spec(spec).reset(load_instance(self.instance_path), self.seed)

@@ -206,8 +206,6 @@ class WorldService:
                 self.request_log[req].update(state=state, t_done=t, wall_done=now)
             self._tell(req, state, j, t)
 
-
-
     def _publish_fleet(self, now: float, force: bool = False) -> None:
         phase = ("done" if self.finished else "idle" if self.idle else self.phase)
         since = now - self.fleet_wall

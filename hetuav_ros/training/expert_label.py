@@ -48,10 +48,10 @@ from ..core.files import read_bytes
 from ..core.generator import GENERATOR_ID, SCENARIOS, generate_scenario
 from ..core.simulator import Simulator
 from ..core.testsets import TRAINING_SEED_LIMIT
+from ..options import add_dataclass_options
 from ..planners.lookahead import LookaheadPlanner
 from ..planners.policy import DEFAULT_POLICY
 from ..planners.spec import format_spec, parse_spec, planner_from_spec
-from ..options import add_dataclass_options
 from .expert_data import MissionLabels, open_dataset
 
 LABELLER = "hetuav_ros.training.expert_label/1"
