@@ -23,6 +23,8 @@ from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -44,6 +46,8 @@ ALIVE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
                        durability=DurabilityPolicy.VOLATILE, liveliness=LivelinessPolicy.AUTOMATIC,
                        liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE_S))
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+ALIVE_POLL_S = 0.05
+"""How often (steady time, seconds) a watcher reads the matched count of each watched name."""
 
 
 def make_node(name: str, *, use_sim_time: bool = False, context: Any = None, node_class: type = Node,
@@ -70,6 +74,8 @@ class RosTransport(Transport):
         self._pubs: dict[str, Any] = {}
         self._keep: list[Any] = []  # subscriptions and liveliness publishers live as long as the transport
         self._clock_pub = None
+        self._watches: list[Any] = []  # one matched-count poll per watched name (``watch_alive``)
+        self._watch_timer = None
         self._closed = False
 
     def _topic(self, topic: str) -> str:
@@ -142,6 +148,14 @@ class RosTransport(Transport):
         # what says "there" (Fast DDS reports liveliness only once a sample or assertion
         # arrived, and never within one process); the liveliness event is what says "dead"
         # within the lease (unmatching of a killed process takes the participant lease, ~20 s).
+        # The matched count is polled (``Subscription.get_publisher_count``, every
+        # ``ALIVE_POLL_S`` of steady time), not taken as a matched event: rmw_fastrtps 9.3.3
+        # takes a matched event holding the subscription's event mutex and then asks the
+        # DataReader for its status, which waits for the reader's mutex, while a Fast DDS
+        # receive thread that delivers a liveliness change holds the reader's mutex and waits
+        # for the event mutex. That AB-BA deadlock froze world_sim in discovery about one
+        # mission in ten on a loaded machine (ros2/rmw_fastrtps#890 fixes it upstream; these
+        # wheels predate it). The count is kept by the listener under a mutex of its own.
         state = {"alive": False, "matched": 0, "lost": False}
 
         def update() -> None:
@@ -150,17 +164,29 @@ class RosTransport(Transport):
                 state["alive"] = alive
                 on_change(name, alive)
 
-        def on_matched(info) -> None:
-            state["matched"] = info.current_count
-            update()
-
         def on_liveliness(info) -> None:
             state["lost"] = info.alive_count == 0 and info.not_alive_count > 0
             update()
 
-        events = SubscriptionEventCallbacks(liveliness=on_liveliness, matched=on_matched)
-        self._keep.append(self.node.create_subscription(String, alive_topic(name), lambda msg: None, ALIVE_QOS,
-                                                        event_callbacks=events))
+        sub = self.node.create_subscription(String, alive_topic(name), lambda msg: None, ALIVE_QOS,
+                                            event_callbacks=SubscriptionEventCallbacks(liveliness=on_liveliness))
+        self._keep.append(sub)
+
+        def poll() -> None:
+            matched = int(sub.get_publisher_count())
+            if matched != state["matched"]:
+                state["matched"] = matched
+                update()
+
+        self._watches.append(poll)
+        if self._watch_timer is None:
+            self._watch_timer = self.node.create_timer(ALIVE_POLL_S, self._poll_watches,
+                                                       clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        poll()
+
+    def _poll_watches(self) -> None:
+        for poll in self._watches:
+            poll()
 
     def publish_clock(self, t: float) -> None:
         if self._clock_pub is None:
@@ -181,7 +207,8 @@ class RosTransport(Transport):
         if self._closed:
             return
         self._closed = True
-        for entity in self._keep + list(self._pubs.values()) + ([self._clock_pub] if self._clock_pub else []):
+        extra = [e for e in (self._clock_pub, self._watch_timer) if e is not None]
+        for entity in self._keep + list(self._pubs.values()) + extra:
             try:
                 entity.destroy()
             except Exception:  # already gone with its node
