@@ -204,3 +204,45 @@ def test_time_limit_stops_the_search(s1):
     plan = get_planner("ga", pop_size=20, n_gen=10_000, time_limit=0.3).plan(s1[0], 0)
     assert 1 <= plan.info["generations"] < 10_000
     assert plan.info["plan_time"] < 5.0
+
+
+def test_online_top_picks_the_plan_the_uavs_follow_best():
+    """``online_top``: of the K best plans, the one that ends first under the online rules.
+    On S1 #3 (5 x 20 GA, seed 0) the GA's best plan (plan-mode 24.84) ends at 25.51 when the
+    UAVs follow it with CCT on; another plan of the same plan-mode cost ends at 24.84. The
+    pick never ends later online than the GA's best and never has a better plan-mode cost."""
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.planners.follow import online_end_time
+    from hetuav_ros.planners.ga import GaPlanner
+    from hetuav_ros.planners.simple import EarliestStartPlanner
+
+    for k in (3, 5, 6):
+        inst = generate_scenario("S1", k)
+        best = GaPlanner(n_gen=5, pop_size=20).plan(inst, 0)
+        pick = GaPlanner(n_gen=5, pop_size=20, online_top=30).plan(inst, 0)
+        online_best = online_end_time(inst, best, EarliestStartPlanner())
+        assert pick.info["online_end_time"] == online_end_time(inst, pick, EarliestStartPlanner())
+        assert pick.info["online_end_time"] <= online_best
+        assert pick.info["plan_cost"] >= best.info["best_cost"] == evaluate_plan(inst, best).cost
+        assert validate_schedule(inst, run_episode(inst, _Fixed(pick))) == []
+        if k == 3:
+            assert online_best == pytest.approx(25.512, abs=1e-3)
+            assert pick.info["online_end_time"] == pytest.approx(24.840, abs=1e-3)
+            assert pick.sequences != best.sequences
+    with pytest.raises(InputError, match="online_top"):
+        GaPlanner(online_top=-1)
+
+
+class _Fixed:
+    """An offline planner that returns a plan made before (run_episode executes it in plan mode)."""
+
+    kind, name = "offline", "fixed"
+
+    def __init__(self, plan: Plan):
+        self.fixed = plan
+
+    def settings(self) -> dict:
+        return {}
+
+    def plan(self, instance, seed, start=None) -> Plan:
+        return self.fixed

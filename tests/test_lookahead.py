@@ -135,15 +135,19 @@ def test_budget_1_with_the_policy_base_is_the_policy(policy_file):
 
 def test_budget_1_with_the_plan_base_follows_the_ga_plan_online():
     """base=plan, no search: the GA plan (the same one every UAV makes from the instance and
-    the seed) followed under the online rules, the earliest-start rule where it has nothing legal."""
+    the seed; of its 100 best, the one followed best online) followed under the online rules,
+    the earliest-start rule where it has nothing legal."""
     from hetuav_ros.planners.follow import PlanTeacher
     from hetuav_ros.planners.ga import GaPlanner
     from hetuav_ros.planners.simple import EarliestStartPlanner
 
     inst = generate_scenario("S1", 4)
-    ref = run_episode(inst, PlanTeacher(GaPlanner(n_gen=3), fallback=EarliestStartPlanner()), seed=3)
+    ref = run_episode(inst, PlanTeacher(GaPlanner(n_gen=3, online_top=100), fallback=EarliestStartPlanner()), seed=3)
     got = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=3)
     assert without_planner(got) == without_planner(ref)
+    raw = run_episode(inst, PlanTeacher(GaPlanner(n_gen=3), fallback=EarliestStartPlanner()), seed=3)
+    top0 = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3, plan_top=0), seed=3)
+    assert without_planner(top0) == without_planner(raw)  # plan_top=0: the GA's best as it is
     other = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=4)
     assert without_planner(other) != without_planner(ref)  # the seed is the GA's: another plan
 
@@ -245,6 +249,8 @@ def test_a_lockstep_swarm_with_the_policy_base_decides_as_run_episode(policy_fil
     ("lookahead:base=ga", "base"), ("lookahead:prior=best", "prior"), ("lookahead:seed=x", "seed"),
     ("lookahead:time_limit=0", "time_limit"), ("lookahead:depth=3", "depth"),
     ("lookahead:base=plan,plan_gens=0", "plan_gens"), ("lookahead:plan_gens=1.5", "plan_gens"),
+    ("lookahead:replan=always", "replan"), ("lookahead:replan_gens=0", "replan_gens"),
+    ("lookahead:plan_top=-1", "plan_top"), ("lookahead:plan_top=x", "plan_top"),
 ])
 def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
     with pytest.raises(InputError) as e:
@@ -257,9 +263,13 @@ def test_settings_name_what_was_searched():
     assert s == {"budget": 4, "base": "earliest", "prior": "uniform", "seed": 3}
     d = LookaheadPlanner().settings()
     assert d.pop("path").endswith("hetuav_policy.npz")
-    assert d == {"budget": 8, "base": "plan", "prior": "policy", "plan_gens": 50}
+    assert d == {"budget": 8, "base": "plan", "prior": "policy", "plan_gens": 50, "plan_top": 100,
+                 "replan": "events", "replan_gens": 10}
     p = LookaheadPlanner(base="plan", plan_gens=7, prior="base").settings()
-    assert p == {"budget": 8, "base": "plan", "prior": "base", "plan_gens": 7}
+    assert p == {"budget": 8, "base": "plan", "prior": "base", "plan_gens": 7, "plan_top": 100,
+                 "replan": "events", "replan_gens": 10}
+    q = LookaheadPlanner(replan="never").settings()
+    assert q["replan"] == "never" and "replan_gens" not in q
 
 
 def test_a_decision_with_one_legal_action_plays_nothing_out():
@@ -300,3 +310,100 @@ def test_the_labelling_hook_leaves_every_decision_unchanged(scenario, seed, prio
     assert without_planner(run_episode(inst, pruned, seed=seed)) == without_planner(plain)
     assert [r.action for r in cut] == [r.action for r in records]
     assert any(not np.isfinite(c) for r in cut for c in r.costs)
+
+
+# ---------------------------------------------------------------- base=plan after events
+def _run_with(planner_for, inst, seed=0, failures=None):
+    """An episode of the simulator with ``planner_for(u)`` deciding for UAV u."""
+    sim = Simulator(inst, seed=seed, failures=failures)
+    while not sim.done:
+        v = sim.view()
+        sim.act(planner_for(v.uav).decide(v))
+    return sim
+
+
+def test_after_a_failure_each_uav_replans_the_residual_mission_itself():
+    """base=plan, replan=events: the first decision of a UAV after UAV 0 failed re-plans the
+    mission that is left (UAV 0 out, only the open tasks); replan=never keeps the common plan."""
+    inst = generate_scenario("S1", 4)
+    planner = LookaheadPlanner(budget=1, base="plan", plan_gens=3, replan_gens=2)
+    planner.reset(inst, 0)
+    sim = _run_with(lambda u: planner, inst, failures={0: 2.0})
+    assert sim.schedule().metrics["success_rate"] == 1.0
+    common = planner.common_plan()
+    replanned = {u: f.plan for u, (events, f) in planner.own.items() if events[0] == (0,)}
+    assert replanned and 0 not in replanned
+    for plan in replanned.values():
+        assert plan is not common and plan.sequences[0] == []  # the failed UAV has no task in it
+    assert any(common.sequences[0])  # it had some in the common plan
+    never = LookaheadPlanner(budget=1, base="plan", plan_gens=3, replan="never")
+    never.reset(inst, 0)
+    sim2 = _run_with(lambda u: never, inst, failures={0: 2.0})
+    assert all(f is never.follower for _, f in never.own.values())  # the first plan, kept
+    assert validate_schedule(inst, sim.schedule()) == [] and validate_schedule(inst, sim2.schedule()) == []
+
+
+def test_a_task_hidden_at_the_start_is_in_no_plan_until_it_appears():
+    """Dynamic tasks: the plan of the first decisions covers the tasks visible then (no UAV
+    knows the others); a UAV's first decision after they appeared plans them too."""
+    from hetuav_ros.core.config import Perturbation
+    from hetuav_ros.core.view import HIDDEN
+
+    inst = generate_scenario("S1", 5)
+    pert = Perturbation(dynamic_rate=0.5)
+    planner = LookaheadPlanner(budget=1, base="plan", plan_gens=3, replan_gens=2)
+    planner.reset(inst, 1)
+    sim = Simulator(inst, seed=1, perturbation=pert)
+    first = sim.view()
+    hidden = set(np.flatnonzero(first.task_status == HIDDEN).tolist())
+    assert hidden
+    sim.act(planner.decide(first))
+    planned = {j for seq in planner.own[first.uav][1].plan.sequences for j in seq}
+    assert planned and not planned & hidden
+    never = LookaheadPlanner(budget=1, base="plan", plan_gens=3, replan="never")
+    never.reset(inst, 1)
+    never.decide(first)
+    assert never.own[first.uav][1].plan.sequences == planner.own[first.uav][1].plan.sequences  # the same first plan
+    while not sim.done:
+        v = sim.view()
+        sim.act(planner.decide(v))
+    assert sim.schedule().metrics["success_rate"] == 1.0
+    late = [f.plan for events, f in planner.own.values() if not events[1]]  # planned after every task appeared
+    assert late
+    for plan in late:  # a plan made then covers the appeared tasks still open then (none done: all)
+        assert {j for seq in plan.sequences for j in seq} <= set(range(inst.p))
+
+
+def test_replanning_in_process_equals_one_planner_per_uav():
+    """The plans one object keeps for the fleet (by residual state) are the plans each UAV's
+    own object makes: the same episode, failures included."""
+    inst = generate_scenario("S1", 4)
+    shared = LookaheadPlanner(budget=3, base="plan", plan_gens=2, replan_gens=2)
+    shared.reset(inst, 0)
+    a = _run_with(lambda u: shared, inst, failures={0: 2.0, 3: 4.0})
+    own = {}
+
+    def mine(u):
+        if u not in own:
+            own[u] = LookaheadPlanner(budget=3, base="plan", plan_gens=2, replan_gens=2)
+            own[u].reset(inst, 0)
+        return own[u]
+
+    b = _run_with(mine, inst, failures={0: 2.0, 3: 4.0})
+    assert without_planner(a.schedule()) == without_planner(b.schedule())
+
+
+def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode():
+    """Re-plans under failures and appearing tasks: one agent per UAV, each re-planning on
+    its belief, gives exactly run_episode's schedule, which validates."""
+    from hetuav_ros.core.config import Perturbation
+
+    inst = generate_scenario("S1", 4)
+    spec = "lookahead:budget=2,plan_gens=2,replan_gens=2"
+    pert = Perturbation(failure_prob=0.5, dynamic_rate=0.3)
+    ref = run_episode(inst, planner_from_spec(spec), seed=1, perturbation=pert)
+    kinds = {e.kind for e in ref.events}
+    assert {"failure", "appear"} <= kinds
+    assert validate_schedule(inst, ref) == []
+    res = run_mission(inst, planner=spec, seed=1, perturbation=pert)
+    assert without_planner(res.schedule) == without_planner(ref)

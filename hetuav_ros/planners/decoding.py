@@ -46,7 +46,7 @@ from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import StartState
 from .base import OfflinePlanner, Plan, register
-from .follow import evaluate_plan
+from .follow import evaluate_plan, online_end_time
 from .coalition import CoalitionTimeline, check_seed
 
 if TYPE_CHECKING:
@@ -297,13 +297,34 @@ class OrderFitness:
         order = self.best_order if order is None else order
         return Plan(self.decoder.decode(order).sequences)
 
+    def cost_of(self, plan: Plan) -> float:
+        return float(self._cost[tuple(tuple(seq) for seq in plan.sequences)])
 
-def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit: float | None) -> "Plan":
+    def pick_online(self, k: int) -> tuple[Plan, float]:
+        """Of the ``k`` best distinct plans scored (by cost, then the order scored), the one
+        with the earliest ``online_end_time``, and that time (search_plan's ``online_top``)."""
+        from .simple import EarliestStartPlanner
+
+        best = sorted(self._cost.items(), key=lambda kv: kv[1])[:k]  # stable: ties in the order scored
+        fallback = EarliestStartPlanner()
+        scored = [(online_end_time(self.decoder.inst, Plan([list(s) for s in seqs]), fallback), cost, i)
+                  for i, (seqs, cost) in enumerate(best)]
+        online, _, i = min(scored)
+        return Plan([list(s) for s in best[i][0]]), float(online)
+
+
+def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit: float | None,
+                online_top: int = 0) -> "Plan":
     """The body of a search planner's ``plan`` (GA, PSO): decode, seed the search with the
     heuristic orders, run it (or solve exactly when there are at most ``EXACT_SIZE`` tasks),
     and return the best plan found with its info.
 
     ``make_search(fitness, size, seeds) -> (pymoo problem, pymoo algorithm)``.
+    ``online_top`` K > 0 (the nominal problem only, ``start`` None): of the K best distinct
+    plans scored, the one that ends first when the UAVs follow it under the online rules
+    (``follow.online_end_time``, earliest-start fallback; ties to the better plan-mode cost,
+    then to the one scored first). Plans of equal plan-mode cost can differ a lot there (a
+    CCT countdown that expires while a partner is still on its way).
     """
     import time
 
@@ -326,8 +347,11 @@ def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit:
         res = minimize(problem, algorithm, budget_termination(n_gen, time_limit), seed=seed, verbose=False)
         generations = int(res.algorithm.n_iter) - 1
     plan = fitness.plan()
-    plan.info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
-                 "generations": generations, "best_cost": float(fitness.best_cost),
-                 "decoder_cost": float(seed_cost), "tasks_planned": size,
-                 "plan_time": time.perf_counter() - t0}
+    info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
+            "generations": generations, "best_cost": float(fitness.best_cost),
+            "decoder_cost": float(seed_cost), "tasks_planned": size}
+    if online_top and start is None:
+        plan, online = fitness.pick_online(online_top)
+        info.update(online_top=int(online_top), online_end_time=online, plan_cost=fitness.cost_of(plan))
+    plan.info = {**info, "plan_time": time.perf_counter() - t0}
     return plan

@@ -3,13 +3,20 @@ plan under the online rules) and ``evaluate_plan`` (a plan's outcome, for search
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
+import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..core.atomic import check_output, write_text_atomic
 from ..core.config import SimConfig
 from ..core.errors import InputError
+from ..core.files import read_json
+from ..core.instance_io import instance_digest
 from ..core.model import Instance
 from ..core.simulator import Simulator, StartState
 from ..core.view import DONE, OPEN, UavView
@@ -72,59 +79,86 @@ class PlanTeacher(OnlinePlanner):
         return {"planner": self.planner.name, **self.planner.settings()}
 
     def reset(self, instance: Instance, seed: int) -> None:
-        self.plan = self._cached(instance, seed)
+        self.plan = cached_plan(self.planner, instance, seed, cache_dir=self.cache_dir)
         self.plan.check(instance)
         self.fallback.reset(instance, seed)
 
-    def _cached(self, instance: Instance, seed: int) -> Plan:
-        if not self.cache_dir:
-            return self.planner.plan(instance, seed)
-        import fcntl
-        import hashlib
-        import json
-        from pathlib import Path
-
-        from ..core.atomic import check_output, write_text_atomic
-        from ..core.files import read_json
-        from ..core.instance_io import instance_digest
-
-        key = json.dumps([instance_digest(instance), self.planner.name, self.planner.settings(), int(seed)],
-                         sort_keys=True, default=str)
-        path = Path(self.cache_dir) / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
-
-        def stored() -> Plan | None:
-            try:  # the bounded reader: a FIFO, a device or an oversized file is refused at once
-                found = read_json(path, "cache")
-                if isinstance(found, dict) and found.get("key") == key:
-                    return Plan([[int(j) for j in seq] for seq in found["sequences"]])
-            except (OSError, ValueError, KeyError, TypeError):
-                pass  # absent, unreadable, corrupt or stale: plan again (and overwrite it whole)
-            return None
-
-        plan = stored()
-        if plan is not None:
-            return plan
-        lock_path = path.with_suffix(".lock")
-        for where in (path, lock_path):  # a FIFO, device, socket or folder there: refused before planning
-            check_output(where, "plan cache")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # Processes that want the same plan at once (the UAV nodes of one host at the start)
-        # take turns: the first plans, the others read its plan.
-        with open(lock_path, "a") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            plan = stored()
-            if plan is None:
-                plan = self.planner.plan(instance, seed)
-                write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
-        return plan
+    def following(self, plan: Plan) -> "PlanTeacher":
+        """A teacher of the same planner and fallback that follows ``plan`` (made elsewhere)."""
+        other = PlanTeacher(self.planner, fallback=self.fallback, cache_dir=self.cache_dir)
+        other.plan = plan
+        return other
 
     def decide(self, view: UavView) -> int:
         assert self.plan is not None, "reset first"
-        mask = view.mask
-        for j in self.plan.sequences[view.uav]:
-            if mask[j + 1]:
-                return j + 1
-        return 0 if mask[0] else self.fallback.decide(view)
+        return follow_online(self.plan, view, self.fallback)
+
+
+def follow_online(plan: Plan, view: UavView, fallback: OnlinePlanner) -> int:
+    """``plan`` under the online rules, for the UAV of ``view``: the first task of its sequence
+    it may still take (``view.mask``), else home if it may, else what ``fallback`` decides."""
+    mask = view.mask
+    for j in plan.sequences[view.uav]:
+        if mask[j + 1]:
+            return j + 1
+    return 0 if mask[0] else fallback.decide(view)
+
+
+def start_key(start: StartState | None) -> list | None:
+    """``start`` as plain lists (exact floats), for a plan's cache key; None: the nominal problem."""
+    if start is None:
+        return None
+    return [float(start.t), np.asarray(start.uav_pos, dtype=np.float64).tolist(),
+            np.asarray(start.uav_ready, dtype=np.float64).tolist(), np.asarray(start.alive, dtype=bool).tolist(),
+            np.asarray(start.task_open, dtype=bool).tolist()]
+
+
+def cached_plan(planner: OfflinePlanner, instance: Instance, seed: int, start: StartState | None = None,
+                cache_dir: str | None = None, memo: dict[str, Plan] | None = None) -> Plan:
+    """``planner.plan(instance, seed, start=start)``, kept by (instance, planner settings, seed,
+    start) in ``memo`` (a dict, one process) and in ``cache_dir`` (files, the processes of one
+    host): the plan a caller gets is the one it would have made itself. Processes that want the
+    same plan at once (the UAV nodes of one host at the start) take turns on a lock file: the
+    first plans, the others read its plan."""
+    key = json.dumps([instance_digest(instance), planner.name, planner.settings(), int(seed), start_key(start)],
+                     sort_keys=True, default=str)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:32]
+    if memo is not None and digest in memo:
+        return memo[digest]
+    if not cache_dir:
+        plan = planner.plan(instance, seed, start=start)
+    else:
+        plan = _plan_through_files(planner, instance, seed, start, Path(cache_dir) / f"{digest}.json", key)
+    if memo is not None:
+        memo[digest] = plan
+    return plan
+
+
+def _plan_through_files(planner: OfflinePlanner, instance: Instance, seed: int, start: StartState | None,
+                        path: Path, key: str) -> Plan:
+    def stored() -> Plan | None:
+        try:  # the bounded reader: a FIFO, a device or an oversized file is refused at once
+            found = read_json(path, "cache")
+            if isinstance(found, dict) and found.get("key") == key:
+                return Plan([[int(j) for j in seq] for seq in found["sequences"]])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # absent, unreadable, corrupt or stale: plan again (and overwrite it whole)
+        return None
+
+    plan = stored()
+    if plan is not None:
+        return plan
+    lock_path = path.with_suffix(".lock")
+    for where in (path, lock_path):  # a FIFO, device, socket or folder there: refused before planning
+        check_output(where, "plan cache")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        plan = stored()
+        if plan is None:
+            plan = planner.plan(instance, seed, start=start)
+            write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
+    return plan
 
 
 @dataclass(frozen=True)
@@ -142,6 +176,17 @@ class PlanOutcome:
     def cost(self) -> float:
         """Fitness for search: makespan, plus t_limit per task not done (lower is better)."""
         return self.makespan + self.t_limit * self.tasks_missing
+
+
+def online_end_time(instance: Instance, plan: Plan, fallback: OnlinePlanner, seed: int = 0) -> float:
+    """End time of ``plan`` followed under the online rules (the paper's: CCT on, online
+    legality; ``follow_online`` with ``fallback``), nominal parameters, ``t_limit`` on a
+    deadlock or time-out: how much of a plan survives being followed by the UAVs themselves."""
+    sim = Simulator(instance, SimConfig(), seed=seed)
+    fallback.reset(instance, seed)
+    while not sim.done:
+        sim.act(follow_online(plan, sim.view(), fallback))
+    return sim.t_limit if (sim.deadlock or sim.timeout) else float(sim.end_time)
 
 
 def evaluate_plan(instance: Instance, plan: Plan, start: StartState | None = None,

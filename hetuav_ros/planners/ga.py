@@ -79,7 +79,9 @@ class GaPlanner(OfflinePlanner):
     - ``n_gen``: generations (>= 1), counting the initial population as the first;
     - ``time_limit``: seconds (None: no limit; set it and runs are no longer reproducible);
     - ``crossover_prob``: probability that a mating applies OX (else the parents are copied);
-    - ``mutation_prob``: probability that an offspring gets an inversion.
+    - ``mutation_prob``: probability that an offspring gets an inversion;
+    - ``online_top``: K > 0: of the K best plans found, the one the UAVs' own following under
+      the online rules ends first (``decoding.search_plan``; 0, the default: the best plan).
     The run's seed is ``plan(..., seed)``. Budget and probabilities were compared on training
     seeds of S1 and S2 at about 5000 evaluations: pop_size 25-100 and mutation_prob
     0.04-0.81 all landed within noise of each other (about 1% on the mean makespan).
@@ -88,7 +90,8 @@ class GaPlanner(OfflinePlanner):
     name = "ga"
 
     def __init__(self, pop_size: int = 100, n_gen: int = 100, time_limit: float | None = None,
-                 crossover_prob: float = 0.9, mutation_prob: float = 0.25):
+                 crossover_prob: float = 0.9, mutation_prob: float = 0.25, online_top: int = 0):
+        self.online_top = check_budget_int("online_top", online_top, 0)
         self.pop_size = check_budget_int("pop_size", pop_size, 4)
         self.n_gen = check_budget_int("n_gen", n_gen, 1)
         self.time_limit = check_time_limit(time_limit)
@@ -96,8 +99,11 @@ class GaPlanner(OfflinePlanner):
         self.mutation_prob = check_prob("mutation_prob", mutation_prob)
 
     def settings(self) -> dict[str, Any]:
-        return {"pop_size": self.pop_size, "n_gen": self.n_gen, "time_limit": self.time_limit,
-                "crossover_prob": self.crossover_prob, "mutation_prob": self.mutation_prob}
+        s = {"pop_size": self.pop_size, "n_gen": self.n_gen, "time_limit": self.time_limit,
+             "crossover_prob": self.crossover_prob, "mutation_prob": self.mutation_prob}
+        if self.online_top:
+            s["online_top"] = self.online_top
+        return s
 
     def plan(self, instance: Instance, seed: int, start: StartState | None = None) -> Plan:
         def make_search(fitness, size, seeds):
@@ -109,5 +115,5 @@ class GaPlanner(OfflinePlanner):
                 eliminate_duplicates=True,
             )
 
-        return search_plan(instance, seed, start, make_search, self.n_gen, self.time_limit)
+        return search_plan(instance, seed, start, make_search, self.n_gen, self.time_limit, self.online_top)
 

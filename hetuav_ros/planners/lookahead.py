@@ -24,6 +24,16 @@ intentions built from what they broadcast):
    the plan has nothing legal; every UAV computes the same plan at the mission's start from
    the instance and the episode seed, so the UAVs predict one another consistently without
    a word exchanged). The others' future choices are thus predicted by the base policy.
+
+   The common plan is the one of the GA's ``plan_top`` best plans that ends first when the
+   UAVs follow it under the online rules: plans of the same plan-mode makespan differ there,
+   by CCT countdowns that expire while a partner is still on its way. After an event its
+   view shows (a UAV failed, a task appeared or was requested at run time), a UAV re-plans
+   the residual mission (``replan.residual_start`` of its view: the UAVs where they are, the
+   open tasks) at its first decision after it, with a small GA and the episode seed, and
+   follows that plan until the next event. UAVs that decide at the same instant see the same
+   residual mission and make the same plan; the others make theirs from a later view. A
+   task hidden at the start is in no plan until a UAV's view shows it.
 4. **Choice.** The lowest play-out cost: the model's makespan plus ``t_limit`` per task left
    undone; ties go to the lower sum of task completion times (a schedule that finishes its
    other tasks earlier), then to the earlier candidate (the prior's order, so the base's own
@@ -38,9 +48,18 @@ the measured best at the decision cost the project targets, docs/BENCHMARKS.md "
 - ``base``: ``plan`` (default), ``earliest``, ``greedy`` or ``policy``.
 - ``plan_gens``: ``base=plan``: the GA's generations (int >= 1, default 50; population 100),
   the plan's one-time cost in every UAV at the mission's start.
-- ``plan_cache``: ``base=plan``: a directory where the plan is kept by (instance, GA
-  settings, seed); the UAV processes of one host then make it once (the first plans, the
-  others wait and read it) and get the plan each would have made. The launcher sets it.
+- ``plan_top``: ``base=plan``: how many of the GA's best plans the common plan is picked
+  from by their online end time (int >= 0, default 100; 0: the GA's best as it is).
+- ``replan``: ``base=plan``: ``events`` (default: re-plan after a failure or a new task, as
+  above) or ``never`` (the plan of the first decision to the end: the common plan, or the
+  plan of the visible tasks when some are hidden at the start; the earliest-start rule
+  takes what it does not cover).
+- ``replan_gens``: ``replan=events``: the re-planning GA's generations (int >= 1, default
+  10; population 50, the budget of GA with re-planning in the robustness benchmark).
+- ``plan_cache``: ``base=plan``: a directory where plans are kept by (instance, GA
+  settings, seed, residual state); the UAV processes of one host then make each once (the
+  first plans, the others wait and read it) and get the plan each would have made. The
+  launcher sets it.
 - ``prior``: ``policy`` (default), ``base`` or ``uniform``.
 - ``path``: the policy file for ``base=policy`` or ``prior=policy`` (default the shipped one).
 - ``seed``: extra seed of the ``uniform`` prior (mixed with the episode seed and the UAV id).
@@ -72,22 +91,35 @@ from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import Simulator
-from ..core.view import CANCELLED, DONE, TASK_FAILED, UavView
-from .base import OnlinePlanner, register
-from .follow import PlanTeacher
+from ..core.view import CANCELLED, DONE, FAILED, HIDDEN, TASK_FAILED, UavView
+from .base import OnlinePlanner, Plan, register
+from .follow import PlanTeacher, cached_plan
 from .ga import GaPlanner
 from .policy import PolicyPlanner
+from .replan import residual_start
 from .simple import EarliestStartPlanner, GreedyPlanner
 
 BASES = ("greedy", "earliest", "policy", "plan")
 DEFAULT_BASE = "plan"
 PRIORS = ("base", "policy", "uniform")
+REPLANS = ("events", "never")
 
 
 def makes_a_plan(spec) -> bool:
     """Whether planner spec ``spec`` (a ``spec.PlannerSpec``) is a look-ahead that makes the
     common plan at ``reset`` (``base=plan``, the default)."""
     return spec.inner is None and spec.name == "lookahead" and spec.options.get("base", DEFAULT_BASE) == "plan"
+
+
+REPLAN_POP = 50
+"""Population of the re-planning GA (``replan_gens`` generations; GA-with-re-planning's budget)."""
+
+
+def _events(view: UavView) -> tuple:
+    """What of the mission's events ``view`` shows: the failed UAVs, the hidden tasks, the
+    number of tasks (tasks requested at run time add to it)."""
+    return (tuple(np.flatnonzero(view.uav_state == FAILED).tolist()),
+            tuple(np.flatnonzero(view.task_status == HIDDEN).tolist()), int(view.instance.p))
 
 
 @dataclass(frozen=True)
@@ -120,7 +152,8 @@ class LookaheadPlanner(OnlinePlanner):
 
     def __init__(self, budget: int = 8, base: str = DEFAULT_BASE, prior: str = "policy", path: str | None = None,
                  seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
-                 plan_cache: str | None = None):
+                 plan_cache: str | None = None, replan: str = "events", replan_gens: int = 10,
+                 plan_top: int = 100):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
         if base not in BASES:
@@ -131,6 +164,12 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("seed", seed, "must be an integer")
         if isinstance(plan_gens, bool) or not isinstance(plan_gens, (int, np.integer)) or plan_gens < 1:
             raise InputError("plan_gens", plan_gens, "must be an integer >= 1 (GA generations of base=plan)")
+        if isinstance(plan_top, bool) or not isinstance(plan_top, (int, np.integer)) or plan_top < 0:
+            raise InputError("plan_top", plan_top, "must be an integer >= 0 (plans the common plan is picked from)")
+        if replan not in REPLANS:
+            raise InputError("replan", replan, f"must be one of {', '.join(REPLANS)}")
+        if isinstance(replan_gens, bool) or not isinstance(replan_gens, (int, np.integer)) or replan_gens < 1:
+            raise InputError("replan_gens", replan_gens, "must be an integer >= 1 (GA generations of a re-plan)")
         if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float))
                                        or not math.isfinite(time_limit) or time_limit <= 0):
             raise InputError("time_limit", time_limit, "must be a finite number of seconds > 0, or omitted")
@@ -143,12 +182,24 @@ class LookaheadPlanner(OnlinePlanner):
         if plan_cache is not None and (not isinstance(plan_cache, str) or not plan_cache):
             raise InputError("plan_cache", plan_cache, "must be a directory name")
         self.plan_gens, self.plan_cache = int(plan_gens), plan_cache
-        self.follower = (PlanTeacher(GaPlanner(n_gen=self.plan_gens), fallback=self.rule, cache_dir=plan_cache)
+        self.replan, self.replan_gens, self.plan_top = replan, int(replan_gens), int(plan_top)
+        self.follower = (PlanTeacher(GaPlanner(n_gen=self.plan_gens, online_top=self.plan_top), fallback=self.rule,
+                                     cache_dir=plan_cache)
                          if base == "plan" else None)
-        """``base=plan``: the mission's plan (made at ``reset``) followed under the online rules."""
+        """``base=plan``: the mission's common plan (made at the first decision that needs it, or by
+        ``common_plan``) followed under the online rules."""
+        self.replanner = GaPlanner(n_gen=self.replan_gens, pop_size=REPLAN_POP)
+        """``base=plan, replan=events``: the GA that re-plans the residual mission after an event."""
+        self.own: dict[int, tuple[tuple, PlanTeacher]] = {}
+        """``base=plan``: per UAV id, the events its plan accounts for and the plan it follows."""
+        self.plans: dict[str, Plan] = {}
+        """Plans made in this process, by (instance, GA, seed, residual state): a UAV that asks
+        for the plan of the state another already planned gets that plan, the one it would make."""
         self.policy = PolicyPlanner(path=path) if "policy" in (base, prior) else None
         """The learned policy: its per-UAV rows hold each UAV's OWN LSTM state and window."""
         self.instance: Instance | None = None
+        self.nominal: Instance | None = None
+        """The instance of ``reset`` (``instance`` grows with tasks requested at run time)."""
         self.episode_seed = 0
         self.decisions: dict[int, int] = {}
         """Decisions taken so far, per UAV id."""
@@ -169,6 +220,10 @@ class LookaheadPlanner(OnlinePlanner):
             s["time_limit"] = self.time_limit
         if self.base == "plan":
             s["plan_gens"] = self.plan_gens
+            s["plan_top"] = self.plan_top
+            s["replan"] = self.replan
+            if self.replan == "events":
+                s["replan_gens"] = self.replan_gens
         return s
 
     def reset(self, instance: Instance, seed: int) -> None:
@@ -178,8 +233,44 @@ class LookaheadPlanner(OnlinePlanner):
         self.rule.reset(instance, seed)
         if self.policy is not None:
             self.policy.reset(instance, seed)
+        self.nominal = instance
+        self.own, self.plans = {}, {}
         if self.follower is not None:
-            self.follower.reset(instance, seed)  # the GA: the same plan in every UAV (instance, seed)
+            self.follower.plan = None  # made at the first decision that follows it (common_plan)
+
+    def common_plan(self) -> Plan:
+        """``base=plan``: the mission's plan, the same in every UAV (GA on the instance and the
+        episode seed), made once (kept in ``plan_cache`` when set: the launcher makes it there
+        before it starts the nodes)."""
+        assert self.follower is not None and self.nominal is not None, "base=plan, after reset"
+        if self.follower.plan is None:
+            plan = cached_plan(self.follower.planner, self.nominal, self.episode_seed, cache_dir=self.plan_cache,
+                               memo=self.plans)
+            plan.check(self.nominal)
+            self.follower.plan = plan
+        return self.follower.plan
+
+    def _own_follower(self, view: UavView) -> PlanTeacher:
+        """``base=plan``: the plan UAV ``view.uav`` follows now. The common plan while its view
+        shows the nominal mission (no UAV failed, no task hidden or added); otherwise a plan of
+        the residual mission as its view shows it (GA, the episode seed), made by the UAV itself
+        at its first decision after the event (``replan=events``, kept until the next event) or
+        at its first decision only (``replan=never``). A hidden task is in no plan."""
+        u = int(view.uav)
+        events = _events(view)
+        own = self.own.get(u)
+        if own is not None and (own[0] == events or self.replan == "never"):
+            return own[1]
+        if events == ((), (), self.nominal.p):
+            self.common_plan()
+            follower = self.follower
+        else:
+            plan = cached_plan(self.replanner, view.instance, self.episode_seed, start=residual_start(view),
+                               cache_dir=self.plan_cache, memo=self.plans)
+            plan.check(view.instance)
+            follower = self.follower.following(plan)
+        self.own[u] = (events, follower)
+        return follower
 
     # ------------------------------------------------------------------ one decision
     def decide(self, view: UavView) -> int:
@@ -192,6 +283,8 @@ class LookaheadPlanner(OnlinePlanner):
         k = self.decisions.get(u, 0)
         self.decisions[u] = k + 1
         probs = self._own_policy_step(view)
+        if self.follower is not None:
+            self._own_follower(view)  # re-planned at the first decision after an event, whatever it offers
         legal = np.flatnonzero(view.mask)
         if legal.size == 1:
             return self._report(view, k, probs, int(legal[0]), [], [], int(legal[0]))
@@ -239,7 +332,7 @@ class LookaheadPlanner(OnlinePlanner):
         if self.base == "policy":
             return int(np.argmax(probs))
         if self.follower is not None:
-            return self.follower.decide(view)
+            return self.own[int(view.uav)][1].decide(view)
         return self.rule.decide(view)
 
     def _candidates(self, view: UavView, legal: np.ndarray, base_action: int, probs: np.ndarray | None,
@@ -277,7 +370,7 @@ class LookaheadPlanner(OnlinePlanner):
 
     def _playout_actor(self, u: int) -> OnlinePlanner:
         if self.follower is not None:
-            return self.follower
+            return self.own[u][1]  # the deciding UAV's plan, for every UAV of its model
         if self.base != "policy":
             return self.rule
         return self.policy.fork_for(u)
