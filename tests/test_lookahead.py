@@ -144,9 +144,10 @@ def test_budget_1_with_the_plan_base_follows_the_ga_plan_online():
     inst = generate_scenario("S1", 4)
     ref = run_episode(inst, PlanTeacher(GaPlanner(n_gen=3, online_top=100), fallback=EarliestStartPlanner()), seed=3)
     got = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=3)
-    assert without_planner(got) == without_planner(ref)
+    assert got.sim.pop("replan_on_events") is True and ref.sim.pop("replan_on_events") is False  # its rules
+    assert without_planner(got) == without_planner(ref)  # no event, no re-plan point: the same episode
     raw = run_episode(inst, PlanTeacher(GaPlanner(n_gen=3), fallback=EarliestStartPlanner()), seed=3)
-    top0 = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3, plan_top=0), seed=3)
+    top0 = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3, plan_top=0, replan="never"), seed=3)
     assert without_planner(top0) == without_planner(raw)  # plan_top=0: the GA's best as it is
     other = run_episode(inst, LookaheadPlanner(budget=1, base="plan", plan_gens=3), seed=4)
     assert without_planner(other) != without_planner(ref)  # the seed is the GA's: another plan
@@ -394,16 +395,21 @@ def test_replanning_in_process_equals_one_planner_per_uav():
 
 
 def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode():
-    """Re-plans under failures and appearing tasks: one agent per UAV, each re-planning on
-    its belief, gives exactly run_episode's schedule, which validates."""
+    """Re-plan points and re-plans under failures and appearing tasks: one agent per UAV,
+    each on its belief (a re-plan point releases the pre-locks made before it), gives exactly
+    run_episode's schedule, which validates."""
     from hetuav_ros.core.config import Perturbation
 
     inst = generate_scenario("S1", 4)
     spec = "lookahead:budget=2,plan_gens=2,replan_gens=2"
     pert = Perturbation(failure_prob=0.5, dynamic_rate=0.3)
     ref = run_episode(inst, planner_from_spec(spec), seed=1, perturbation=pert)
+    assert ref.sim["replan_on_events"] is True  # the planner's rules (planners.base.rules_for)
     kinds = {e.kind for e in ref.events}
     assert {"failure", "appear"} <= kinds
     assert validate_schedule(inst, ref) == []
     res = run_mission(inst, planner=spec, seed=1, perturbation=pert)
     assert without_planner(res.schedule) == without_planner(ref)
+    assert res.world.stats.cct_mismatch == 0 and res.world.stats.rejected_decisions == 0
+    never = run_episode(inst, planner_from_spec(spec + ",replan=never"), seed=1, perturbation=pert)
+    assert never.sim["replan_on_events"] is False and validate_schedule(inst, never) == []

@@ -83,7 +83,7 @@ def test_each_refusal_names_its_reason():
     b = codec.decode_broadcast
     assert reason(b, b"{not json") == "malformed"
     assert reason(b, b"\xff\xfe\x00") == "malformed"
-    other_version = {**json.loads(enc(prelock())), "schema": "hetuav.uav_broadcast/2"}
+    other_version = {**json.loads(enc(prelock())), "schema": "hetuav.uav_broadcast/3"}
     assert reason(b, json.dumps(other_version)) == "unknown_version"
     assert reason(b, json.dumps({**json.loads(enc(prelock())), "extra": 1})) == "malformed"
     assert reason(b, json.dumps({**json.loads(enc(prelock())), "seq": "7"})) == "malformed"

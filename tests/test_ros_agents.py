@@ -218,7 +218,7 @@ def bad_messages(rng: random.Random, topic: str, payload: bytes, codec: Codec, o
     elif k == 1:
         out.append(payload[: rng.randrange(1, len(payload) - 1)])  # truncated
     elif k == 2:
-        out.append(json.dumps({**obj, "schema": obj["schema"][:-1] + "2"}).encode())  # unknown version
+        out.append(json.dumps({**obj, "schema": obj["schema"][:-1] + "9"}).encode())  # unknown version
     elif k == 3:
         out.append(json.dumps({**obj, "run": "another-mission"}).encode())  # foreign run
     elif k == 4 and topic == TOPIC_BROADCAST:

@@ -62,7 +62,7 @@ addresses = st.one_of(
 _scalars = st.one_of(
     st.none(), st.booleans(), st.integers(-(2 ** 200), 2 ** 200),
     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=300),
-    st.sampled_from(["hetuav.world_state/2", "hetuav.world_state/3", "hetuav.uav_broadcast/1",
+    st.sampled_from(["hetuav.world_state/3", "hetuav.world_state/4", "hetuav.uav_broadcast/2",
                      "hetuav.uav_broadcast/9", "*", RUN, "prelock", "discovery", "done"]),
 )
 junk = st.recursive(_scalars, lambda inner: st.one_of(st.lists(inner, max_size=6),

@@ -9,6 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import StartState
@@ -20,6 +21,9 @@ class OnlinePlanner:
 
     name = "online"
     kind = "online"
+    replan_points = False
+    """True: the planner is built for re-plan points (``SimConfig.replan_on_events``: after a
+    UAV failure or a task appearance every UAV not executing decides again); ``rules_for``."""
 
     def reset(self, instance: Instance, seed: int) -> None:
         """Called once before each episode."""
@@ -30,6 +34,16 @@ class OnlinePlanner:
 
     def settings(self) -> dict[str, Any]:
         return {}
+
+
+def rules_for(planner: Any, config: SimConfig) -> SimConfig:
+    """The rules of the world ``planner`` decides in: ``config``, with re-plan points when the
+    planner asks for them (``OnlinePlanner.replan_points``). Every place that runs an online
+    planner applies it (``run_episode``, the in-process swarm, the launcher's world and UAV
+    nodes), so they all play by the same rules."""
+    if getattr(planner, "replan_points", False) and not config.replan_on_events:
+        return SimConfig(**{**config.to_dict(), "replan_on_events": True})
+    return config
 
 
 @dataclass

@@ -9,7 +9,7 @@ from ..core.config import Perturbation, SimConfig
 from ..core.model import Instance
 from ..core.schedule import Schedule
 from ..core.simulator import Simulator
-from .base import OfflinePlanner, OnlinePlanner
+from .base import OfflinePlanner, OnlinePlanner, rules_for
 from .follow import PlanFollower
 from .replan import run_episode_replanning
 
@@ -34,6 +34,7 @@ def run_episode(instance: Instance, planner: OnlinePlanner | OfflinePlanner, see
         config = SimConfig(**{**config.to_dict(), "cct": False, "plan_mode": True})
     else:
         actor = planner
+        config = rules_for(planner, config)
         planner.reset(instance, seed)
     sim = Simulator(instance, config, perturbation, seed=seed)
     while not sim.done:

@@ -183,6 +183,9 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("plan_cache", plan_cache, "must be a directory name")
         self.plan_gens, self.plan_cache = int(plan_gens), plan_cache
         self.replan, self.replan_gens, self.plan_top = replan, int(replan_gens), int(plan_top)
+        self.replan_points = base == "plan" and replan == "events"
+        """Re-plan points (``base.rules_for``): at an event the UAVs that are not executing decide
+        again at once, from the same view, so they make the same residual plan."""
         self.follower = (PlanTeacher(GaPlanner(n_gen=self.plan_gens, online_top=self.plan_top), fallback=self.rule,
                                      cache_dir=plan_cache)
                          if base == "plan" else None)

@@ -18,6 +18,8 @@ latest intention (a pre-lock is stamped with its task's start count, ``task_runs
 - w's target: ``rules.target`` of its latest pre-lock (a commit of start count c counts as
   the pre-lock stamped c - 1 that it joined; base and rollback leave no target).
 - the remaining requirement: ``rules.remaining_requirement`` of the live pre-locks.
+- a re-plan point (``SimConfig.replan_on_events``) releases every pre-lock made before it:
+  a pre-lock stamped with fewer re-plan points than the world's (``replans``) is not live.
 
 ``view(upto=applied)`` reads, for each UAV w, its latest intention with a sequence number
 at most ``upto[w]``: what the world has acted on, and nothing it has not. A decider with
@@ -36,7 +38,7 @@ import numpy as np
 from ..core.config import SimConfig
 from ..core.model import Instance
 from ..core.rules import legal_actions, prelock_live, prelock_supply, remaining_requirement, target
-from ..core.view import FAILED, NO_TARGET, UavView
+from ..core.view import EXECUTING, FAILED, NO_TARGET, UavView
 from .messages import MessageRejected, UavBroadcast, WorldState
 
 _INTENT_KINDS = ("prelock", "base", "commit", "rollback")
@@ -108,12 +110,18 @@ class Belief:
             return NO_TARGET  # (a task requested at run time this UAV has not heard of yet)
         j = msg.target
         live = prelock_live(msg.task_runs, ws.task_status[j], ws.task_runs[j], ws.uav_state[w] == FAILED)
-        return j if live else NO_TARGET
+        return j if live and not self.released(msg) else NO_TARGET
+
+    def released(self, msg: UavBroadcast) -> bool:
+        """Whether pre-lock ``msg`` was released by a re-plan point the world has had since."""
+        return msg.kind == "prelock" and msg.replans < self.world.replans
 
     def target(self, w: int, msg: UavBroadcast | None) -> int:
         """UAV w's target judged on its intention ``msg`` (``rules.target``), or NO_TARGET."""
         ws = self.world
         if ws is None or msg is None or msg.kind not in ("prelock", "commit") or msg.target >= len(ws.task_status):
+            return NO_TARGET
+        if self.released(msg) and ws.uav_state[w] != EXECUTING:  # executing the task it pre-locked: kept
             return NO_TARGET
         stamp = msg.task_runs if msg.kind == "prelock" else msg.task_runs - 1
         return target(msg.target, stamp, ws.task_status, ws.task_runs, ws.uav_state[w])

@@ -15,6 +15,7 @@ from typing import Callable
 from ..core.config import Perturbation, SimConfig
 from ..core.model import Instance
 from ..core.schedule import Schedule
+from ..planners.base import rules_for
 from ..planners.spec import planner_from_spec
 from ..transport.base import InProcessBus, Transport
 from .uav_agent import UavAgent
@@ -36,8 +37,8 @@ def build_agents(instance: Instance, make_transport: Callable[[str], Transport],
                  run: str = "in-process", **world_options) -> tuple[WorldAgent, list[UavAgent]]:
     """The world agent and one UAV agent per UAV, each on its own transport; ``planner``: a
     planner spec (``policy:strategy=sample``)."""
-    config = config or SimConfig()
     probe = planner_from_spec(planner)
+    config = rules_for(probe, config or SimConfig())
     info = {"name": probe.name, "kind": probe.kind, "settings": probe.settings()}
     world = WorldAgent(make_transport("world"), instance, run=run, seed=seed, config=config,
                        perturbation=perturbation, mode=mode, time_scale=time_scale, planner_info=info,

@@ -57,10 +57,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..core.atomic import write_text_atomic
+from ..core.config import SimConfig
 from ..core.errors import HetuavError, InputError
 from ..core.files import read_json
 from ..core.instance_io import load_instance
 from ..core.model import MAX_T_LIMIT
+from ..planners.base import rules_for
 from ..planners.lookahead import makes_a_plan
 from ..planners.spec import format_spec, parse_spec, planner_from_spec
 from ..transport.dds import DEATH_GRACE_S, clean_shm, dds_environment, free_udp_port, pick_domain_id
@@ -266,6 +268,8 @@ class Swarm:
         self.endpoint_written: Path | None = None
         if self.serve:  # no mission time limit (docs/SERVE.md); every node must agree (the digest)
             sim_config = {**(sim_config or {}), "t_limit": MAX_T_LIMIT}
+        # the rules the planner decides by (re-plan points), the same in the world and every UAV
+        sim_config = rules_for(planner_from_spec(planner), SimConfig(**(sim_config or {}))).to_dict()
         common = {"run_id": run_id, "instance": str(self.instance_path), "seed": int(seed),
                   "planner": with_plan_cache(planner, self.out.resolve() / "plans"),
                   "sim_config": json.dumps(sim_config or {}), "recording_id": recording_id or "",

@@ -4,14 +4,14 @@ No ROS here: a transport (``hetuav_ros.transport``) moves the encoded bytes; thi
 says what they mean and refuses what is wrong. Two message types, each with a versioned
 JSON Schema in ``msg_schemas/`` (``tests/test_messages.py`` checks they agree):
 
-``UavBroadcast`` (``hetuav.uav_broadcast/1``), UAV -> everyone, on the ONE shared topic
+``UavBroadcast`` (``hetuav.uav_broadcast/2``), UAV -> everyone, on the ONE shared topic
     What a UAV says about itself: ``hello`` (up, configured, which peers it hears),
     ``prelock`` (its target task, the task's remaining requirement after its
     contribution, its CCT deadline), ``base`` (going home), ``commit`` (its coalition
     started with it), ``rollback`` (its countdown expired). Each with its id and a
     sequence number, strictly increasing per UAV.
 
-``WorldState`` (``hetuav.world_state/3``), world simulator -> the UAVs it concerns
+``WorldState`` (``hetuav.world_state/4``), world simulator -> the UAVs it concerns
     ``to`` names the UAVs a state concerns (``address``), or ``"*"`` for all; a transport
     may deliver only those (``Codec.world_filter``: ROS 2 content-filtered topics), so
     fifty UAV processes are not all woken by every state. What sensors see at simulation
@@ -57,8 +57,8 @@ import msgspec
 
 from ..core.model import DURATION_RANGE
 
-BROADCAST_SCHEMA = "hetuav.uav_broadcast/1"
-WORLD_SCHEMA = "hetuav.world_state/3"
+BROADCAST_SCHEMA = "hetuav.uav_broadcast/2"
+WORLD_SCHEMA = "hetuav.world_state/4"
 """Version 2 added ``to`` (the addressees) as the first field after the schema id; version 3
 ``tasks_added`` (the tasks requested at run time)."""
 REQUEST_SCHEMA = "hetuav.task_request/1"
@@ -130,6 +130,9 @@ class UavBroadcast(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema
     """hello: digest of its instance and simulation settings (must equal the world's)."""
     free_wall: float = 0.0
     """prelock / base: wall-clock time (Unix seconds) it learnt it was free (latency)."""
+    replans: _Count = 0
+    """prelock: the world's count of re-plan points it saw (``WorldState.replans``); a re-plan
+    point releases every pre-lock made before it (``SimConfig.replan_on_events``)."""
 
 
 class Decider(msgspec.Struct, forbid_unknown_fields=True):
@@ -184,6 +187,8 @@ class WorldState(msgspec.Struct, forbid_unknown_fields=True, tag_field="schema",
     task_rem_exec: Annotated[list[float], _List] = []
     task_runs: Annotated[list[_Count], _List] = []
     t_hist: float = 0.0
+    replans: _Count = 0
+    """Re-plan points so far (``SimConfig.replan_on_events``): each released every pre-lock."""
     deciders: Annotated[list[Decider], _List] = []
     applied: Annotated[list[_Count], _List] = []
     """Per UAV, the highest broadcast seq the world has applied (0 = none)."""

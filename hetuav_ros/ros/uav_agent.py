@@ -47,6 +47,8 @@ class Countdown:
     """The task's start count when the pre-lock was taken."""
     deadline: float | None
     """None with CCT off: the pre-lock never expires."""
+    replans: int = 0
+    """The world's re-plan points when it was taken: a later one releases it (no rollback)."""
 
 
 class DecisionTiming:
@@ -231,6 +233,8 @@ class UavAgent:
             self.request = None
             return
         cd = self.countdown
+        if cd is not None and ws.replans > cd.replans:
+            cd = self.countdown = None  # released by a re-plan point: not a rollback, nothing to say
         if cd is not None:
             j = cd.task
             runs = ws.task_runs[j]
@@ -293,9 +297,9 @@ class UavAgent:
                 deadline = view.t + cct_countdown(self.cfg, self.inst, self.uav, j, view.pos, view.t_hist)
             remaining = after_prelock(view.task_remaining, j, view.skills)[j]
             runs = ws.task_runs[j]
-            self.countdown = Countdown(j, runs, deadline)
+            self.countdown = Countdown(j, runs, deadline, ws.replans)
             self._broadcast(kind="prelock", t=view.t, target=j, remaining=remaining.tolist(), deadline=deadline,
-                            task_runs=runs, ticket=req.ticket, free_wall=self.free_wall)
+                            task_runs=runs, ticket=req.ticket, free_wall=self.free_wall, replans=ws.replans)
         if self.recorder is not None:
             self.recorder.log_decision(view.t, action, mask=view.mask)
 

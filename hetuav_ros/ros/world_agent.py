@@ -179,6 +179,7 @@ class WorldAgent(WorldDiscovery, WorldService):
         self.ticket_no = np.zeros(n, dtype=np.int64)
         self.open_ticket: dict[int, tuple[int, bool, float]] = {}  # uav -> (ticket, sync, wall issued)
         self.buffer: dict[int, UavBroadcast] = {}        # answers waiting for their turn (free mode)
+        self.replans_seen = 0  # the simulator's re-plan points the tickets were issued after
         self.rejections: list[Rejection] = []
         self.expect_rollback: dict[int, tuple[int, float, float]] = {}  # uav -> (task, t, wall)
         self.events_seen = 0
@@ -267,6 +268,7 @@ class WorldAgent(WorldDiscovery, WorldService):
         if sim.done or sim.state[u] == FAILED:
             return
         sim.fail_now(u)
+        self._withdraw_if_replanned()
         self.stats.failures_noticed[u] = {"t": float(sim.t), "wall": self.tr.wall_time()}
         self.log.warning("uav_%d lost (%s): failed at t=%.3f", u, why, sim.t)
         if self.recorder is not None:
@@ -318,6 +320,7 @@ class WorldAgent(WorldDiscovery, WorldService):
         sim = self.sim
         while True:
             self._take_events()
+            self._withdraw_if_replanned()
             now = self.tr.wall_time()
             if self.mode == LOCKSTEP or self.clock_t >= sim.t:  # free mode: once the clock is there
                 self._announce_tasks(now)
@@ -353,6 +356,18 @@ class WorldAgent(WorldDiscovery, WorldService):
                 continue  # the simulator moved: look again
             self._publish_if_new(now, wanted)
             return
+
+    def _withdraw_if_replanned(self) -> None:
+        """After a re-plan point (``SimConfig.replan_on_events``) the open tickets and the answers
+        not yet applied are void: they were decided before it, and the UAVs that hold them
+        decide again on new tickets (a UAV drops a pre-lock stamped before it, the others'
+        beliefs no longer count it: ``Belief.released``). A late answer to a void ticket is
+        refused as inconsistent."""
+        if self.sim.replan_points == self.replans_seen:
+            return
+        self.replans_seen = self.sim.replan_points
+        self.open_ticket.clear()
+        self.buffer.clear()
 
     def _issue(self, u: int, sync: bool, now: float) -> None:
         self.ticket_no[u] += 1
@@ -464,6 +479,7 @@ class WorldAgent(WorldDiscovery, WorldService):
                 uav_rem_exec=v.uav_rem_exec.tolist(), uav_rem_flight=v.uav_rem_flight.tolist(),
                 uav_waiting=v.uav_waiting.tolist(), task_status=v.task_status.tolist(),
                 task_rem_exec=v.task_rem_exec.tolist(), task_runs=runs.tolist(), t_hist=float(v.t_hist),
+                replans=int(sim.replan_points),
                 deciders=[Decider(uav=u, ticket=self.open_ticket[u][0], sync=self.open_ticket[u][1])
                           for u in deciders if u in self.open_ticket],
                 applied=self.applied.tolist(), rejected=self.rejections[-32:], outcome=self.outcome,

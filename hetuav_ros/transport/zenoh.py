@@ -5,8 +5,8 @@ Key expressions mirror the ROS 2 topic names (``ros2.TOPICS``), without the lead
 =========================== ==================================== ==============================
 key expression              payload                              ROS 2 counterpart
 =========================== ==================================== ==============================
-``hetuav/broadcast``        the codec's JSON ``hetuav.uav_broadcast/1`` ``/hetuav/broadcast``
-``hetuav/world``            the codec's JSON ``hetuav.world_state/3``   ``/hetuav/world``
+``hetuav/broadcast``        the codec's JSON ``hetuav.uav_broadcast/2`` ``/hetuav/broadcast``
+``hetuav/world``            the codec's JSON ``hetuav.world_state/4``   ``/hetuav/world``
 ``hetuav/task_requests``,   the service's JSON (docs/SERVE.md)   ``/hetuav/task_requests``,
 ``hetuav/task_states``,                                          ``/hetuav/task_states``,
 ``hetuav/fleet``                                                 ``/hetuav/fleet``
