@@ -314,7 +314,7 @@ def test_results_with_an_options_column_read_as_specs():
 
 
 def test_the_decision_cost_charges_a_planners_start_once_and_per_uav():
-    """``bench_lookahead.py cost``: base=plan's GA runs at the mission's start (``reset``), not
+    """``bench_lookahead.py cost``: base=plan's GA runs at the mission's start (``reset``, ``prepare``), not
     in a decision; the table charges it to the decisions once per mission and once per UAV."""
     from hetuav_ros.bench.lookahead import cost_table, run_specs
 

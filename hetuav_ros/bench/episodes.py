@@ -38,11 +38,13 @@ class TimedPlanner(OnlinePlanner):
 
     def __init__(self, inner: OnlinePlanner, clock=time.process_time):
         self.inner, self.name, self.kind = inner, inner.name, inner.kind
+        self.replan_points = getattr(inner, "replan_points", False)  # the rules it decides by (planners.base.rules_for)
         self.clock = clock
         self.cpu: list[float] = []
         self.wall: list[float] = []
         self.reset_cpu: list[float] = []
-        """CPU seconds of each ``reset`` (a planner's one-time work at the mission's start)."""
+        """CPU seconds of each ``reset`` and ``prepare`` (a planner's one-time work at the
+        mission's start, e.g. the look-ahead's common plan)."""
 
     def settings(self):
         return self.inner.settings()
@@ -50,6 +52,9 @@ class TimedPlanner(OnlinePlanner):
     def reset(self, instance, seed):
         c0 = self.clock()
         self.inner.reset(instance, seed)
+        prepare = getattr(self.inner, "prepare", None)
+        if prepare is not None:
+            prepare()
         self.reset_cpu.append(self.clock() - c0)
 
     def decide(self, view: UavView) -> int:

@@ -241,6 +241,13 @@ class LookaheadPlanner(OnlinePlanner):
         if self.follower is not None:
             self.follower.plan = None  # made at the first decision that follows it (common_plan)
 
+    def prepare(self) -> None:
+        """The one-time work at the mission's start that needs no view, after ``reset``: with
+        ``base=plan`` the common plan (the launcher does it before the nodes start; a UAV that
+        is not prepared makes it at its first decision that follows it)."""
+        if self.follower is not None:
+            self.common_plan()
+
     def common_plan(self) -> Plan:
         """``base=plan``: the mission's plan, the same in every UAV (GA on the instance and the
         episode seed), made once (kept in ``plan_cache`` when set: the launcher makes it there

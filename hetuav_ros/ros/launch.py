@@ -474,7 +474,7 @@ class Swarm:
 
     def _make_plan(self) -> None:
         """``lookahead`` with ``base=plan``: make the mission's plan into the plan cache before
-        the nodes start, by the nodes' own code (``LookaheadPlanner.common_plan``), so each node reads
+        the nodes start, by the nodes' own code (``LookaheadPlanner.prepare``), so each node reads
         the plan it would have made instead of making it while its peers discover one another."""
         spec = self.uav_params["planner"]
         if not makes_a_plan(parse_spec(spec)):
@@ -482,7 +482,7 @@ class Swarm:
         t0 = time.process_time()
         planner = planner_from_spec(spec)
         planner.reset(load_instance(self.instance_path), self.seed)
-        planner.common_plan()
+        planner.prepare()
         self.plan_cpu_s = time.process_time() - t0
         log.info("made the mission's plan (%s) in %.1f s of CPU", spec, self.plan_cpu_s)
 
