@@ -182,7 +182,10 @@ def test_free_running_completes_close_to_lockstep():
     assert free.world.stats.cct_mismatch == 0
 
 
-def test_a_dead_uav_is_failed_and_the_survivors_complete_the_mission():
+@pytest.mark.parametrize("planner", ["greedy", "lookahead:budget=2,plan_gens=2,replan_gens=2"])
+def test_a_dead_uav_is_failed_and_the_survivors_complete_the_mission(planner):
+    """A UAV killed mid-mission; with the look-ahead its failure is a re-plan point (the open
+    ticket is voided, the survivors not executing decide again on new tickets)."""
     inst = generate_scenario("S2", 0)
     bus = InProcessBus()
     state = {"killed": False}
@@ -194,9 +197,10 @@ def test_a_dead_uav_is_failed_and_the_survivors_complete_the_mission():
             state["killed"] = True
 
     res_world = []
-    res = run_mission_hooked(inst, lambda w, u, b: res_world.append(w), bus=bus, planner="greedy", seed=0,
+    res = run_mission_hooked(inst, lambda w, u, b: res_world.append(w), bus=bus, planner=planner, seed=0,
                              on_round=kill_when_due)
     assert state["killed"]
+    assert res.world.sim.replan_points == (0 if planner == "greedy" else 1)
     sched = res.schedule
     assert res.outcome == "success"
     assert validate_schedule(inst, sched) == []
