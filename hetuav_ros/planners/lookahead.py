@@ -31,9 +31,11 @@ intentions built from what they broadcast):
    view shows (a UAV failed, a task appeared or was requested at run time), a UAV re-plans
    the residual mission (``replan.residual_start`` of its view: the UAVs where they are, the
    open tasks) at its first decision after it, with a small GA and the episode seed, and
-   follows that plan until the next event. UAVs that decide at the same instant see the same
-   residual mission and make the same plan; the others make theirs from a later view. A
-   task hidden at the start is in no plan until a UAV's view shows it.
+   follows that plan until the next event. With ``replan=events`` the planner asks for
+   re-plan points (``replan_points``, ``base.rules_for``): at the event every UAV that is
+   not executing drops its pre-lock and decides at once, so those UAVs see the same residual
+   mission and make the same plan; a UAV that was executing makes its own when its task
+   ends, from that later view. A task hidden at the start is in no plan until a view shows it.
 4. **Choice.** The lowest play-out cost: the model's makespan plus ``t_limit`` per task left
    undone; ties go to the lower sum of task completion times (a schedule that finishes its
    other tasks earlier), then to the earlier candidate (the prior's order, so the base's own
