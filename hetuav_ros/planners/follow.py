@@ -126,12 +126,18 @@ def cached_plan(planner: OfflinePlanner, instance: Instance, seed: int, start: S
     if memo is not None and digest in memo:
         return memo[digest]
     if not cache_dir:
-        plan = planner.plan(instance, seed, start=start)
+        plan = _plan(planner, instance, seed, start)
     else:
         plan = _plan_through_files(planner, instance, seed, start, Path(cache_dir) / f"{digest}.json", key)
     if memo is not None:
         memo[digest] = plan
     return plan
+
+
+def _plan(planner: OfflinePlanner, instance: Instance, seed: int, start: StartState | None) -> Plan:
+    """``planner.plan``; the nominal problem without ``start`` (planners that know no residual
+    problem still plan it)."""
+    return planner.plan(instance, seed) if start is None else planner.plan(instance, seed, start=start)
 
 
 def _plan_through_files(planner: OfflinePlanner, instance: Instance, seed: int, start: StartState | None,
@@ -156,7 +162,7 @@ def _plan_through_files(planner: OfflinePlanner, instance: Instance, seed: int, 
         fcntl.flock(lock, fcntl.LOCK_EX)
         plan = stored()
         if plan is None:
-            plan = planner.plan(instance, seed, start=start)
+            plan = _plan(planner, instance, seed, start)
             write_text_atomic(path, json.dumps({"key": key, "sequences": plan.sequences}))
     return plan
 
