@@ -371,8 +371,8 @@ def test_a_task_hidden_at_the_start_is_in_no_plan_until_it_appears():
     assert sim.schedule().metrics["success_rate"] == 1.0
     late = [f.plan for events, f in planner.own.values() if not events[1]]  # planned after every task appeared
     assert late
-    for plan in late:  # a plan made then covers the appeared tasks still open then (none done: all)
-        assert {j for seq in plan.sequences for j in seq} <= set(range(inst.p))
+    # a plan made once every task had appeared holds some of the tasks hidden at the start
+    assert any(hidden & {j for seq in plan.sequences for j in seq} for plan in late)
 
 
 def test_replanning_in_process_equals_one_planner_per_uav():

@@ -297,20 +297,18 @@ class OrderFitness:
         order = self.best_order if order is None else order
         return Plan(self.decoder.decode(order).sequences)
 
-    def cost_of(self, plan: Plan) -> float:
-        return float(self._cost[tuple(tuple(seq) for seq in plan.sequences)])
-
-    def pick_online(self, k: int) -> tuple[Plan, float]:
+    def pick_online(self, k: int) -> tuple[Plan, float, float]:
         """Of the ``k`` best distinct plans scored (by cost, then the order scored), the one
-        with the earliest ``online_end_time``, and that time (search_plan's ``online_top``)."""
+        with the earliest ``online_end_time``: (plan, that time, its plan-mode cost)
+        (search_plan's ``online_top``)."""
         from .simple import EarliestStartPlanner
 
         best = sorted(self._cost.items(), key=lambda kv: kv[1])[:k]  # stable: ties in the order scored
         fallback = EarliestStartPlanner()
-        scored = [(online_end_time(self.decoder.inst, Plan([list(s) for s in seqs]), fallback), cost, i)
-                  for i, (seqs, cost) in enumerate(best)]
-        online, _, i = min(scored)
-        return Plan([list(s) for s in best[i][0]]), float(online)
+        plans = [Plan([list(seq) for seq in seqs]) for seqs, _ in best]
+        online, cost, i = min((online_end_time(self.decoder.inst, plan, fallback), cost, i)
+                              for i, (plan, (_, cost)) in enumerate(zip(plans, best)))
+        return plans[i], float(online), float(cost)
 
 
 def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit: float | None,
@@ -351,7 +349,7 @@ def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit:
             "generations": generations, "best_cost": float(fitness.best_cost),
             "decoder_cost": float(seed_cost), "tasks_planned": size}
     if online_top and start is None:
-        plan, online = fitness.pick_online(online_top)
-        info.update(online_top=int(online_top), online_end_time=online, plan_cost=fitness.cost_of(plan))
+        plan, online, cost = fitness.pick_online(online_top)
+        info.update(online_top=int(online_top), online_end_time=online, plan_cost=cost)
     plan.info = {**info, "plan_time": time.perf_counter() - t0}
     return plan

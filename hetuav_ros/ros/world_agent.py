@@ -267,8 +267,7 @@ class WorldAgent(WorldDiscovery, WorldService):
         self.expect_rollback.pop(u, None)
         if sim.done or sim.state[u] == FAILED:
             return
-        sim.fail_now(u)
-        self._withdraw_if_replanned()
+        sim.fail_now(u)  # a re-plan point voids the open tickets in the next _progress, before any is applied
         self.stats.failures_noticed[u] = {"t": float(sim.t), "wall": self.tr.wall_time()}
         self.log.warning("uav_%d lost (%s): failed at t=%.3f", u, why, sim.t)
         if self.recorder is not None:

@@ -153,9 +153,9 @@ class RosTransport(Transport):
         # takes a matched event holding the subscription's event mutex and then asks the
         # DataReader for its status, which waits for the reader's mutex, while a Fast DDS
         # receive thread that delivers a liveliness change holds the reader's mutex and waits
-        # for the event mutex. That AB-BA deadlock froze world_sim in discovery about one
-        # mission in ten on a loaded machine (ros2/rmw_fastrtps#890 fixes it upstream; these
-        # wheels predate it). The count is kept by the listener under a mutex of its own.
+        # for the event mutex. That AB-BA deadlock froze world_sim in discovery in 1 of 8 S1
+        # missions on a loaded machine, 0 of 12 after (docs/ROS.md; ros2/rmw_fastrtps#890 fixes
+        # it upstream, these wheels predate it). The count is kept under a mutex of its own.
         state = {"alive": False, "matched": 0, "lost": False}
 
         def update() -> None:
