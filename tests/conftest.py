@@ -83,7 +83,10 @@ def check_killed_mission(out: Path, victim: int, notice_within_s: float):
     assert sched.uavs[victim].segments[-1].kind == "failed"
     codes = summary["processes"]["uav_exit_codes"]
     assert codes[f"uav_{victim}"] == -signal.SIGKILL
-    assert all(c == 0 for u, c in codes.items() if u != f"uav_{victim}")
+    bad = {u: c for u, c in codes.items() if u != f"uav_{victim}" and c != 0}
+    assert not bad, f"surviving UAVs exited {bad}; their logs end:\n" + "\n".join(
+        f"--- {u}\n" + "\n".join((out / "logs" / f"{u}.log").read_text(errors="replace").splitlines()[-15:])
+        for u in list(bad)[:3] if (out / "logs" / f"{u}.log").is_file())
     return summary, inst, sched
 
 

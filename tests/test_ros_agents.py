@@ -449,3 +449,36 @@ def test_free_mode_on_a_crowded_instant_does_not_livelock():
     assert res.outcome == "success" and res.world.stats.unresponsive == []
     assert res.world.stats.rejected_decisions < 100
     assert validate_schedule(inst, res.schedule) == []
+
+
+def test_the_world_repeats_the_end_until_every_live_uav_left_and_waits_for_acks_only_of_those_still_there(
+        monkeypatch, caplog):
+    """A UAV's departure is its receipt of the end: the world repeats the final state until
+    every live UAV left (a killed one is not alive and is not waited for), and only if one is
+    still there at ``END_WAIT_S`` does it wait for the transport's acknowledgements."""
+    from types import SimpleNamespace
+
+    from hetuav_ros.ros import roles
+
+    spins, announced, flushed = [0], [], []
+    leaves_at = {0: 3, 1: 7}  # uav -> the spin it leaves after; uav 2 is dead (not alive)
+    agent = SimpleNamespace(alive=np.array([True, True, False]), announce_end=lambda: announced.append(spins[0]))
+
+    def spin_once(timeout):
+        spins[0] += 1
+        for u, k in leaves_at.items():
+            if spins[0] >= k:
+                agent.alive[u] = False
+
+    role = SimpleNamespace(agent=agent, log=logging.getLogger("test.world"),
+                           transport=SimpleNamespace(flush=lambda topic, timeout: flushed.append(topic) or True))
+    monkeypatch.setattr(roles, "END_REPEAT_S", 0.0)
+    roles.WorldRole.wait_for_departures(role, spin_once)
+    assert spins[0] == 7 and announced == list(range(7)) and flushed == []
+
+    leaves_at.clear()
+    agent.alive[:] = [False, True, False]  # uav_1 never leaves
+    monkeypatch.setattr(roles, "END_WAIT_S", 0.05)
+    with caplog.at_level(logging.WARNING, logger="test.world"):
+        roles.WorldRole.wait_for_departures(role, spin_once)
+    assert flushed == [TOPIC_WORLD] and "uav_1" in caplog.text

@@ -10,6 +10,7 @@ from the same command line and hand a ``ZenohTransport`` in. No rclpy, no zenoh 
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 import time
@@ -45,8 +46,13 @@ waking 50 times a second cost about a tenth of this 2-core machine for nothing."
 WORLD_SPIN_PERIOD = {FREE: 0.002, LOCKSTEP: 0.01}
 """Seconds the world waits for a message before ticking, by time mode (free mode's clock
 pacing needs a fine grain; lockstep is driven by the answers, ticks only time out)."""
+END_WAIT_S = 5.0
+"""Seconds the world waits at the end for every live UAV to leave (each leaves once it heard
+the final state, which the world repeats meanwhile): a UAV's departure is its receipt."""
+END_REPEAT_S = 0.1
+"""Seconds between repeats of the final state while the world waits for the UAVs to leave."""
 END_FLUSH_S = 2.0
-"""Seconds the world waits at the end for every UAV to acknowledge the final state."""
+"""Seconds the world then waits for the acknowledgements of those still there."""
 EXIT_COMPLETE, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
 UAV_STATS_FORMAT = "hetuav.uav_stats"
 """The ``stats_file`` a UAV writes when its mission ends (``UavRole.write_stats``)."""
@@ -163,14 +169,37 @@ class WorldRole:
             self.status()
 
         run_loop(spin_once, tick, lambda: agent.finished, WORLD_SPIN_PERIOD[agent.mode])
-        for _ in range(5):  # the final state again, for UAVs that were busy
-            agent.announce_end()
-            spin_once(0.02)
-        if not self.transport.flush(TOPIC_WORLD, END_FLUSH_S):
-            self.log.warning("not every UAV acknowledged the final state within %.1f s", END_FLUSH_S)
+        self.wait_for_departures(spin_once)
         code = self.write_results()
         self.status(force=True)
         return code
+
+    def wait_for_departures(self, spin_once: SpinOnce) -> None:
+        """Repeat the final state until every UAV that is alive left (``END_WAIT_S`` at most),
+        then wait for the acknowledgements of any still there. A UAV leaves once it heard the
+        end, so its departure is the receipt the transport's own acks cannot give: a reliable
+        writer also waits for the acks of a killed UAV's reader until its lease runs out
+        (``flush`` then always times out), and a UAV that never heard the end would take the
+        world for lost and exit 1."""
+        agent = self.agent
+        deadline = time.monotonic() + END_WAIT_S
+        last = -math.inf
+        while True:
+            now = time.monotonic()
+            if now - last >= END_REPEAT_S:
+                agent.announce_end()
+                last = now
+            spin_once(0.02)
+            if not agent.alive.any() or time.monotonic() >= deadline:
+                break
+        staying = [u for u in range(len(agent.alive)) if agent.alive[u]]
+        if not staying:
+            return
+        names = ", ".join(f"uav_{u}" for u in staying[:10]) + (" ..." if len(staying) > 10 else "")
+        self.log.warning("%d UAV(s) still there %.1f s after the end (%s): waiting %.1f s for their acknowledgements",
+                         len(staying), END_WAIT_S, names, END_FLUSH_S)
+        if not self.transport.flush(TOPIC_WORLD, END_FLUSH_S):
+            self.log.warning("not every UAV acknowledged the final state within %.1f s", END_FLUSH_S)
 
     # ---- progress and results
     def status(self, force: bool = False) -> None:
