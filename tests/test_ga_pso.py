@@ -233,6 +233,36 @@ def test_online_top_picks_the_plan_the_uavs_follow_best():
         GaPlanner(online_top=-1)
 
 
+def test_online_top_on_a_residual_mission_picks_by_the_online_end_from_that_state():
+    """With a ``StartState`` (a re-plan after an event) the pick is scored from that state: its
+    online end time is the one ``online_end_time`` gives from the same start, never later than
+    the GA's best plan's, and the plan covers the residual mission only."""
+    from hetuav_ros.core.generator import generate_scenario
+    from hetuav_ros.core.simulator import StartState
+    from hetuav_ros.planners.follow import online_end_time
+    from hetuav_ros.planners.ga import GaPlanner
+    from hetuav_ros.planners.simple import EarliestStartPlanner
+
+    inst = generate_scenario("S2", 1)
+    n, p = inst.n, inst.p
+    rng = np.random.default_rng(7)
+    alive = np.ones(n, dtype=bool)
+    alive[[2, 9]] = False  # two UAVs failed
+    task_open = rng.random(p) < 0.6
+    pos = inst.task_pos[rng.integers(0, p, n)].astype(float)
+    ready = 6.0 + np.where(rng.random(n) < 0.3, rng.random(n) * 3, 0.0)  # some finish a task first
+    start = StartState(t=6.0, uav_pos=pos, uav_ready=ready, alive=alive, task_open=task_open)
+    best = GaPlanner(n_gen=5, pop_size=20).plan(inst, 0, start=start)
+    pick = GaPlanner(n_gen=5, pop_size=20, online_top=30).plan(inst, 0, start=start)
+    online = online_end_time(inst, pick, EarliestStartPlanner(), start=start)
+    assert pick.info["online_end_time"] == online
+    assert online <= online_end_time(inst, best, EarliestStartPlanner(), start=start)
+    assert pick.info["plan_cost"] >= best.info["best_cost"]
+    planned = sorted(j for seq in pick.sequences for j in seq)
+    assert set(planned) <= set(np.flatnonzero(task_open).tolist())
+    assert all(not pick.sequences[u] for u in (2, 9))
+
+
 class _Fixed:
     """An offline planner that returns a plan made before (run_episode executes it in plan mode)."""
 

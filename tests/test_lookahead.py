@@ -252,6 +252,7 @@ def test_a_lockstep_swarm_with_the_policy_base_decides_as_run_episode(policy_fil
     ("lookahead:base=plan,plan_gens=0", "plan_gens"), ("lookahead:plan_gens=1.5", "plan_gens"),
     ("lookahead:replan=always", "replan"), ("lookahead:replan_gens=0", "replan_gens"),
     ("lookahead:plan_top=-1", "plan_top"), ("lookahead:plan_top=x", "plan_top"),
+    ("lookahead:replan_top=-2", "replan_top"), ("lookahead:replan_top=1.5", "replan_top"),
 ])
 def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
     with pytest.raises(InputError) as e:
@@ -265,12 +266,12 @@ def test_settings_name_what_was_searched():
     d = LookaheadPlanner().settings()
     assert d.pop("path").endswith("hetuav_policy.npz")
     assert d == {"budget": 8, "base": "plan", "prior": "policy", "plan_gens": 50, "plan_top": 100,
-                 "replan": "events", "replan_gens": 10}
+                 "replan": "events", "replan_gens": 10, "replan_top": 0}
     p = LookaheadPlanner(base="plan", plan_gens=7, prior="base").settings()
     assert p == {"budget": 8, "base": "plan", "prior": "base", "plan_gens": 7, "plan_top": 100,
-                 "replan": "events", "replan_gens": 10}
+                 "replan": "events", "replan_gens": 10, "replan_top": 0}
     q = LookaheadPlanner(replan="never").settings()
-    assert q["replan"] == "never" and "replan_gens" not in q
+    assert q["replan"] == "never" and "replan_gens" not in q and "replan_top" not in q
 
 
 def test_a_decision_with_one_legal_action_plays_nothing_out():

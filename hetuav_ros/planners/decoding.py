@@ -306,7 +306,7 @@ class OrderFitness:
         best = sorted(self._cost.items(), key=lambda kv: kv[1])[:k]  # stable: ties in the order scored
         fallback = EarliestStartPlanner()
         plans = [Plan([list(seq) for seq in seqs]) for seqs, _ in best]
-        online, cost, i = min((online_end_time(self.decoder.inst, plan, fallback), cost, i)
+        online, cost, i = min((online_end_time(self.decoder.inst, plan, fallback, start=self.start), cost, i)
                               for i, (plan, (_, cost)) in enumerate(zip(plans, best)))
         return plans[i], float(online), float(cost)
 
@@ -318,8 +318,8 @@ def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit:
     and return the best plan found with its info.
 
     ``make_search(fitness, size, seeds) -> (pymoo problem, pymoo algorithm)``.
-    ``online_top`` K > 0 (the nominal problem only, ``start`` None): of the K best distinct
-    plans scored, the one that ends first when the UAVs follow it under the online rules
+    ``online_top`` K > 0: of the K best distinct plans scored, the one that ends first when
+    the UAVs follow it under the online rules (from ``start`` when given)
     (``follow.online_end_time``, earliest-start fallback; ties to the better plan-mode cost,
     then to the one scored first). Plans of equal plan-mode cost can differ a lot there (a
     CCT countdown that expires while a partner is still on its way).
@@ -348,7 +348,7 @@ def search_plan(instance, seed: int, start, make_search, n_gen: int, time_limit:
     info = {"evaluations": fitness.evaluations, "simulations": fitness.simulations,
             "generations": generations, "best_cost": float(fitness.best_cost),
             "decoder_cost": float(seed_cost), "tasks_planned": size}
-    if online_top and start is None:
+    if online_top:
         plan, online, cost = fitness.pick_online(online_top)
         info.update(online_top=int(online_top), online_end_time=online, plan_cost=cost)
     plan.info = {**info, "plan_time": time.perf_counter() - t0}

@@ -184,11 +184,13 @@ class PlanOutcome:
         return self.makespan + self.t_limit * self.tasks_missing
 
 
-def online_end_time(instance: Instance, plan: Plan, fallback: OnlinePlanner, seed: int = 0) -> float:
+def online_end_time(instance: Instance, plan: Plan, fallback: OnlinePlanner, seed: int = 0,
+                    start: StartState | None = None) -> float:
     """End time of ``plan`` followed under the online rules (the paper's: CCT on, online
     legality; ``follow_online`` with ``fallback``), nominal parameters, ``t_limit`` on a
-    deadlock or time-out: how much of a plan survives being followed by the UAVs themselves."""
-    sim = Simulator(instance, SimConfig(), seed=seed)
+    deadlock or time-out: how much of a plan survives being followed by the UAVs themselves.
+    ``start``: the plan is of that residual mission (``Simulator``'s ``start``)."""
+    sim = Simulator(instance, SimConfig(), seed=seed, start=start)
     fallback.reset(instance, seed)
     while not sim.done:
         sim.act(follow_online(plan, sim.view(), fallback))

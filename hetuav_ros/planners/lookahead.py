@@ -58,6 +58,10 @@ the measured best at the decision cost the project targets, docs/BENCHMARKS.md "
   takes what it does not cover).
 - ``replan_gens``: ``replan=events``: the re-planning GA's generations (int >= 1, default
   10; population 50, the budget of GA with re-planning in the robustness benchmark).
+- ``replan_top``: ``replan=events``: how many of the re-planning GA's best plans the
+  residual plan is picked from by their online end time from the residual state, as
+  ``plan_top`` does for the common plan (int >= 0, default 0: the GA's best as it is; 50
+  measured no better under failures and appearing tasks, docs/LOOKAHEAD.md).
 - ``plan_cache``: ``base=plan``: a directory where plans are kept by (instance, GA
   settings, seed, residual state); the UAV processes of one host then make each once (the
   first plans, the others wait and read it) and get the plan each would have made. The
@@ -155,7 +159,7 @@ class LookaheadPlanner(OnlinePlanner):
     def __init__(self, budget: int = 8, base: str = DEFAULT_BASE, prior: str = "policy", path: str | None = None,
                  seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
                  plan_cache: str | None = None, replan: str = "events", replan_gens: int = 10,
-                 plan_top: int = 100):
+                 plan_top: int = 100, replan_top: int = 0):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
         if base not in BASES:
@@ -168,6 +172,8 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("plan_gens", plan_gens, "must be an integer >= 1 (GA generations of base=plan)")
         if isinstance(plan_top, bool) or not isinstance(plan_top, (int, np.integer)) or plan_top < 0:
             raise InputError("plan_top", plan_top, "must be an integer >= 0 (plans the common plan is picked from)")
+        if isinstance(replan_top, bool) or not isinstance(replan_top, (int, np.integer)) or replan_top < 0:
+            raise InputError("replan_top", replan_top, "must be an integer >= 0 (plans a re-plan is picked from)")
         if replan not in REPLANS:
             raise InputError("replan", replan, f"must be one of {', '.join(REPLANS)}")
         if isinstance(replan_gens, bool) or not isinstance(replan_gens, (int, np.integer)) or replan_gens < 1:
@@ -185,6 +191,7 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("plan_cache", plan_cache, "must be a directory name")
         self.plan_gens, self.plan_cache = int(plan_gens), plan_cache
         self.replan, self.replan_gens, self.plan_top = replan, int(replan_gens), int(plan_top)
+        self.replan_top = int(replan_top)
         self.replan_points = base == "plan" and replan == "events"
         """Re-plan points (``base.rules_for``): at an event the UAVs that are not executing decide
         again at once, from the same view, so they make the same residual plan."""
@@ -193,7 +200,7 @@ class LookaheadPlanner(OnlinePlanner):
                          if base == "plan" else None)
         """``base=plan``: the mission's common plan (made at the first decision that needs it, or by
         ``common_plan``) followed under the online rules."""
-        self.replanner = GaPlanner(n_gen=self.replan_gens, pop_size=REPLAN_POP)
+        self.replanner = GaPlanner(n_gen=self.replan_gens, pop_size=REPLAN_POP, online_top=self.replan_top)
         """``base=plan, replan=events``: the GA that re-plans the residual mission after an event."""
         self.own: dict[int, tuple[tuple, PlanTeacher]] = {}
         """``base=plan``: per UAV id, the events its plan accounts for and the plan it follows."""
@@ -229,6 +236,7 @@ class LookaheadPlanner(OnlinePlanner):
             s["replan"] = self.replan
             if self.replan == "events":
                 s["replan_gens"] = self.replan_gens
+                s["replan_top"] = self.replan_top
         return s
 
     def reset(self, instance: Instance, seed: int) -> None:
