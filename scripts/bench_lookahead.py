@@ -12,6 +12,9 @@
         lookahead:budget=4,base=policy,prior=policy lookahead:budget=4,base=earliest,prior=uniform \\
         --out out/la-ablation
 
+    # the budget plot of several budget runs together (e.g. scenarios run side by side)
+    python3 scripts/bench_lookahead.py replot --results out/la-budget out/la-budget-S4 --out out/la-budget-all
+
     # base=policy: the others' LSTM states fresh in play-outs (what a node can do) against true
     python3 scripts/bench_lookahead.py states --scenario S1 --instances 0-9 --budget 4 --out out/la-states
     # box plots of several sweeps' results side by side
@@ -19,7 +22,7 @@
         docs/results/bench-full/results.csv --planners lookahead dispatch ga --out out/la-boxes
 
 ``cost`` and ``budget`` write ``results.json`` and ``summary.md`` (with the machine line) into ``--out``;
-``budget`` also ``budget.png``.
+``budget`` and ``replot`` also ``budget.png`` (the default budget marked).
 """
 
 from __future__ import annotations
@@ -28,10 +31,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from hetuav_ros.bench.lookahead import cost_table, others_state_cost, plot_budget, plot_comparison, run_specs, write_json
+from hetuav_ros.bench.lookahead import (budget_means, cost_table, others_state_cost, plot_budget, plot_comparison,
+                                        run_specs, write_json)
+from hetuav_ros.core.files import read_json
 from hetuav_ros.bench.machine import machine_line
 from hetuav_ros.core.atomic import write_text_atomic
 from hetuav_ros.core.errors import HetuavError
+from hetuav_ros.planners.lookahead import DEFAULT_BUDGET
 
 
 def instance_range(text: str) -> list[int]:
@@ -61,6 +67,9 @@ def main(argv=None) -> int:
     x.add_argument("--results", nargs="+", type=Path, required=True, help="hetuav bench results.csv files")
     x.add_argument("--planners", nargs="+", required=True, help="results.csv planner labels, in plot order")
     x.add_argument("--out", type=Path, required=True)
+    r = sub.add_parser("replot", help="the budget plot of several budget runs' results.json together")
+    r.add_argument("--results", nargs="+", type=Path, required=True, help="--out folders of budget runs")
+    r.add_argument("--out", type=Path, required=True)
     o = sub.add_parser("states", help="base=policy with the others' LSTM states fresh (a node) against true")
     o.add_argument("--scenario", default="S1")
     o.add_argument("--budget", type=int, default=4)
@@ -75,6 +84,13 @@ def main(argv=None) -> int:
 
     head = f"Machine: {machine_line()}\n\nCommand: `python3 scripts/bench_lookahead.py {' '.join(argv or sys.argv[1:])}`\n\n"
     try:
+        default = DEFAULT_BUDGET
+        if args.what == "replot":
+            rows = [row for d in args.results for row in read_json(d / "results.json", "results")]
+            write_json(args.out / "results.json", rows)
+            plot_budget(budget_means(rows), args.out / "budget.png", default=default)
+            print(f"wrote {args.out / 'budget.png'}")
+            return 0
         if args.what == "boxes":
             for path in plot_comparison(args.results, args.planners, args.out):
                 print(f"wrote {path}")
@@ -99,7 +115,7 @@ def main(argv=None) -> int:
                 results[s] = {k: float(sum(r.makespan) / len(r.makespan)) for k, r in zip(args.budgets, runs[1:])}
                 rows += [{"scenario": s, **r.row()} for r in runs]
             write_json(args.out / "results.json", rows)
-            plot_budget(results, args.out / "budget.png")
+            plot_budget(results, args.out / "budget.png", default=default)
             text = head + "\n\n".join(f"{s}:\n\n" + cost_table([r for r in rows if r["scenario"] == s])
                                       for s in args.scenarios)
         write_text_atomic(args.out / "summary.md", text + "\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -327,3 +328,29 @@ def test_the_decision_cost_charges_a_planners_start_once_and_per_uav():
         p["cpu_ms_mean"] + 1e3 * n * plan.start_cpu[0] / p["decisions"])
     table = cost_table([g, p])
     assert table.count("\n") == 3 and "start CPU per mission" in table
+
+
+def test_budget_runs_replot_together_with_the_default_marked(tmp_path):
+    """``bench_lookahead.py replot``: the budget rows of several runs (scenarios run side by
+    side) make one plot; the reference's rows (no ``budget=``) are left out."""
+    import json
+    import subprocess
+    import sys
+
+    from hetuav_ros.bench.lookahead import budget_means
+
+    a = [{"scenario": "S1", "spec": "policy", "makespan": 30.0},
+         {"scenario": "S1", "spec": "lookahead:plan_cache=/x,budget=1", "makespan": 20.0},
+         {"scenario": "S1", "spec": "lookahead:plan_cache=/x,budget=8", "makespan": 18.0}]
+    b = [{"scenario": "S4", "spec": "policy", "makespan": 25.0},
+         {"scenario": "S4", "spec": "lookahead:budget=4", "makespan": 15.5}]
+    assert budget_means(a + b) == {"S1": {1: 20.0, 8: 18.0}, "S4": {4: 15.5}}
+    for name, rows in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps(rows))
+    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_lookahead.py"
+    r = subprocess.run([sys.executable, str(script), "replot", "--results", str(tmp_path / "a"),
+                        str(tmp_path / "b"), "--out", str(tmp_path / "all")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "all" / "budget.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "all" / "results.json").read_text()) == a + b

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..core.testsets import make_testset_instance, testset_name
 from ..planners.episode import run_episode
-from ..planners.spec import planner_from_spec
+from ..planners.spec import parse_spec, planner_from_spec
 from .episodes import TimedPlanner
 
 
@@ -91,8 +91,9 @@ def cost_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_budget(results: dict[str, dict[int, float]], path: Path) -> None:
-    """Mean makespan against budget (log x), one line per scenario."""
+def plot_budget(results: dict[str, dict[int, float]], path: Path, default: int | None = None) -> None:
+    """Mean makespan against budget (log x), one line per scenario; ``default``: the default
+    budget, marked by a dashed line."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -101,6 +102,8 @@ def plot_budget(results: dict[str, dict[int, float]], path: Path) -> None:
     for scenario, by_budget in sorted(results.items()):
         b = sorted(by_budget)
         ax.plot(b, [by_budget[x] for x in b], marker="o", label=scenario)
+    if default is not None:
+        ax.axvline(default, color="grey", linestyle="--", linewidth=1, label=f"default ({default})")
     ax.set_xscale("log", base=2)
     ax.set_xlabel("budget (play-outs per decision)")
     ax.set_ylabel("mean makespan")
@@ -110,6 +113,17 @@ def plot_budget(results: dict[str, dict[int, float]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def budget_means(rows: Sequence[dict]) -> dict[str, dict[int, float]]:
+    """{scenario: {budget: mean makespan}} of ``budget`` rows (``results.json``; each row's
+    spec names its ``budget=K``; rows of other specs, the reference's, are left out)."""
+    out: dict[str, dict[int, float]] = {}
+    for r in rows:
+        options = parse_spec(r["spec"]).options
+        if "budget" in options:
+            out.setdefault(r["scenario"], {})[int(options["budget"])] = float(r["makespan"])
+    return out
 
 
 def write_json(path: Path, data) -> None:

@@ -105,6 +105,8 @@ from .policy import PolicyPlanner
 from .replan import residual_start
 from .simple import EarliestStartPlanner, GreedyPlanner
 
+DEFAULT_BUDGET = 8
+"""Play-outs per decision unless ``budget`` says otherwise."""
 BASES = ("greedy", "earliest", "policy", "plan")
 DEFAULT_BASE = "plan"
 PRIORS = ("base", "policy", "uniform")
@@ -156,7 +158,7 @@ class SearchRecord:
 class LookaheadPlanner(OnlinePlanner):
     name = "lookahead"
 
-    def __init__(self, budget: int = 8, base: str = DEFAULT_BASE, prior: str = "policy", path: str | None = None,
+    def __init__(self, budget: int = DEFAULT_BUDGET, base: str = DEFAULT_BASE, prior: str = "policy", path: str | None = None,
                  seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
                  plan_cache: str | None = None, replan: str = "events", replan_gens: int = 10,
                  plan_top: int = 100, replan_top: int = 0):
