@@ -98,7 +98,7 @@ def plot_budget(results: dict[str, dict[int, float]], path: Path, default: int |
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7.5, 4))
     for scenario, by_budget in sorted(results.items()):
         b = sorted(by_budget)
         ax.plot(b, [by_budget[x] for x in b], marker="o", label=scenario)
@@ -109,7 +109,7 @@ def plot_budget(results: dict[str, dict[int, float]], path: Path, default: int |
     ax.set_ylabel("mean makespan")
     ax.set_title("lookahead: mean makespan against budget")
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
