@@ -85,7 +85,7 @@ def check_killed_mission(out: Path, victim: int, notice_within_s: float):
     assert codes[f"uav_{victim}"] == -signal.SIGKILL
     bad = {u: c for u, c in codes.items() if u != f"uav_{victim}" and c != 0}
     assert not bad, f"surviving UAVs exited {bad}; their logs end:\n" + "\n".join(
-        f"--- {u}\n" + "\n".join((out / "logs" / f"{u}.log").read_text(errors="replace").splitlines()[-15:])
+        f"--- {u}\n" + "\n".join((out / "logs" / f"{u}.log").read_text(errors="replace").splitlines()[-40:])
         for u in list(bad)[:3] if (out / "logs" / f"{u}.log").is_file())
     return summary, inst, sched
 

@@ -170,9 +170,21 @@ def test_a_hung_clean_up_ends_the_process_with_its_status():
     assert r.returncode == 7 and time.monotonic() - t0 < 30
     assert "probe: rclpy clean-up still running after 0.5 s: exiting without it" in r.stderr
     fine = ("import time; from hetuav_ros.transport.ros2 import exit_if_stuck; "
-            "t = exit_if_stuck('probe', 0.5, 7); t.cancel(); time.sleep(1.0); print('done')")
+            "t = exit_if_stuck('probe', 0.5, 7); t.cancel(); time.sleep(2.0); print('done')")
     r = subprocess.run([sys.executable, "-c", fine], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and r.stdout.strip() == "done"
+    assert r.returncode == 0 and r.stdout.strip() == "done"  # both watchdogs cancelled
+
+
+def test_a_clean_up_hung_holding_the_gil_is_ended_by_the_backstop_with_its_stack():
+    """A clean-up step that hangs in a C call holding the GIL (here a regular expression that
+    backtracks for ever) starves ``exit_if_stuck``'s Python timer; the C watchdog ends the
+    process ``STUCK_BACKSTOP_S`` later with status 1 and writes where it hung."""
+    hung = ("import re; from hetuav_ros.transport.ros2 import exit_if_stuck; "
+            "exit_if_stuck('probe', 0.3, 7); re.match(r'(a+)+$', 'a' * 40 + 'b')")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", hung], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and time.monotonic() - t0 < 30
+    assert "Timeout" in r.stderr and 'File "<string>", line 1' in r.stderr
 
 
 def test_uavs_leave_by_themselves_when_the_world_is_killed(clean_machine):

@@ -186,12 +186,13 @@ def check_options(**values: Any) -> None:
 def uav_leave_s() -> float:
     """How long after the world's exit the launcher waits for the UAVs to leave by themselves:
     a UAV's own rule when the world is gone (its liveliness lease runs out, then
-    ``WORLD_LOST_GRACE_S`` of silence) plus the bound on its clean-up (``CLEANUP_TIMEOUT_S``).
+    ``WORLD_LOST_GRACE_S`` of silence) plus the bound on its clean-up (``CLEANUP_TIMEOUT_S`` and
+    the backstop's ``STUCK_BACKSTOP_S``).
     Those that heard the end leave at once."""
-    from ..transport.dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S
+    from ..transport.dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S, STUCK_BACKSTOP_S
     from .uav_agent import WORLD_LOST_GRACE_S  # no rclpy
 
-    return LIVELINESS_LEASE_S + WORLD_LOST_GRACE_S + CLEANUP_TIMEOUT_S
+    return LIVELINESS_LEASE_S + WORLD_LOST_GRACE_S + CLEANUP_TIMEOUT_S + STUCK_BACKSTOP_S
 
 
 def _pdeathsig() -> None:  # runs in the child between fork and exec

@@ -35,7 +35,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from .base import OnAlive, OnMessage, Transport, matching
-from .dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S
+from .dds import CLEANUP_TIMEOUT_S, LIVELINESS_LEASE_S, STUCK_BACKSTOP_S
 
 TOPICS = {"broadcast": "/hetuav/broadcast", "world": "/hetuav/world", "task_requests": "/hetuav/task_requests",
           "task_states": "/hetuav/task_states", "fleet": "/hetuav/fleet"}
@@ -233,11 +233,30 @@ def init(args: list[str] | None = None, domain_id: int | None = None):
     return context
 
 
-def exit_if_stuck(prog: str, timeout_s: float, code: int):
-    """A started daemon timer that ends this process with exit status ``code`` after ``timeout_s``
-    unless cancelled: for clean-up steps that can hang. ``rclpy``'s ``EventsExecutor.shutdown``
-    hung once for minutes in a world process whose mission was over and whose outputs were
-    written (2026-12-13, S4, load average 60), and the launcher waited on it."""
+class _StuckWatch:
+    """``exit_if_stuck``'s two watchdogs; ``cancel()`` stops both."""
+
+    def __init__(self, timer):
+        self.timer = timer
+
+    def cancel(self) -> None:
+        import faulthandler
+
+        self.timer.cancel()
+        faulthandler.cancel_dump_traceback_later()
+
+
+def exit_if_stuck(prog: str, timeout_s: float, code: int) -> _StuckWatch:
+    """Started watchdogs that end this process after ``timeout_s`` unless cancelled: for
+    clean-up steps that can hang. ``rclpy``'s ``EventsExecutor.shutdown`` hung once for
+    minutes in a world process whose mission was over and whose outputs were written
+    (2026-12-13, S4, load average 60), and the launcher waited on it. A Python timer exits
+    with status ``code``; it needs the GIL, and a UAV whose role was over has been seen to
+    stay in its clean-up past it (2 of 4 S4 missions, 2026-12-18, docs/ROS.md), so a call
+    holding the GIL hung. ``faulthandler``'s watchdog, a C thread, is the backstop
+    ``STUCK_BACKSTOP_S`` later: it writes every thread's Python stack to stderr (the log
+    file) and exits with status 1."""
+    import faulthandler
     import os
     import sys
     import threading
@@ -250,7 +269,8 @@ def exit_if_stuck(prog: str, timeout_s: float, code: int):
     timer = threading.Timer(timeout_s, stuck)
     timer.daemon = True
     timer.start()
-    return timer
+    faulthandler.dump_traceback_later(timeout_s + STUCK_BACKSTOP_S, exit=True, file=sys.stderr)
+    return _StuckWatch(timer)
 
 
 def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: int = 2) -> int:
