@@ -158,8 +158,8 @@ class SearchRecord:
 class LookaheadPlanner(OnlinePlanner):
     name = "lookahead"
 
-    def __init__(self, budget: int = DEFAULT_BUDGET, base: str = DEFAULT_BASE, prior: str = "policy", path: str | None = None,
-                 seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
+    def __init__(self, budget: int = DEFAULT_BUDGET, base: str = DEFAULT_BASE, prior: str = "policy",
+                 path: str | None = None, seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
                  plan_cache: str | None = None, replan: str = "events", replan_gens: int = 10,
                  plan_top: int = 100, replan_top: int = 0):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
