@@ -84,11 +84,10 @@ def main(argv=None) -> int:
 
     head = f"Machine: {machine_line()}\n\nCommand: `python3 scripts/bench_lookahead.py {' '.join(argv or sys.argv[1:])}`\n\n"
     try:
-        default = DEFAULT_BUDGET
         if args.what == "replot":
             rows = [row for d in args.results for row in read_json(d / "results.json", "results")]
             write_json(args.out / "results.json", rows)
-            plot_budget(budget_means(rows), args.out / "budget.png", default=default)
+            plot_budget(budget_means(rows), args.out / "budget.png", default=DEFAULT_BUDGET)
             print(f"wrote {args.out / 'budget.png'}")
             return 0
         if args.what == "boxes":
@@ -115,7 +114,7 @@ def main(argv=None) -> int:
                 results[s] = {k: float(sum(r.makespan) / len(r.makespan)) for k, r in zip(args.budgets, runs[1:])}
                 rows += [{"scenario": s, **r.row()} for r in runs]
             write_json(args.out / "results.json", rows)
-            plot_budget(results, args.out / "budget.png", default=default)
+            plot_budget(results, args.out / "budget.png", default=DEFAULT_BUDGET)
             text = head + "\n\n".join(f"{s}:\n\n" + cost_table([r for r in rows if r["scenario"] == s])
                                       for s in args.scenarios)
         write_text_atomic(args.out / "summary.md", text + "\n")

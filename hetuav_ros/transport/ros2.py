@@ -18,6 +18,10 @@ on these wheels).
 
 from __future__ import annotations
 
+import faulthandler
+import os
+import sys
+import threading
 import time
 from typing import Any
 
@@ -240,8 +244,6 @@ class _StuckWatch:
         self.timer = timer
 
     def cancel(self) -> None:
-        import faulthandler
-
         self.timer.cancel()
         faulthandler.cancel_dump_traceback_later()
 
@@ -256,10 +258,6 @@ def exit_if_stuck(prog: str, timeout_s: float, code: int) -> _StuckWatch:
     holding the GIL hung. ``faulthandler``'s watchdog, a C thread, is the backstop
     ``STUCK_BACKSTOP_S`` later: it writes every thread's Python stack to stderr (the log
     file) and exits with status 1."""
-    import faulthandler
-    import os
-    import sys
-    import threading
 
     def stuck() -> None:
         sys.stderr.write(f"{prog}: rclpy clean-up still running after {timeout_s:g} s: exiting without it\n")
@@ -279,8 +277,6 @@ def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: i
     executor=)``, run its role on a ``spin_once`` loop, and always clean up (at most
     ``CLEANUP_TIMEOUT_S``: ``exit_if_stuck``). Exit status: the role's, ``usage_exit`` on bad
     input (one line on stderr), 130 on Ctrl-C / SIGTERM."""
-    import sys
-
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
