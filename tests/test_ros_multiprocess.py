@@ -187,6 +187,77 @@ def test_a_clean_up_hung_holding_the_gil_is_ended_by_the_backstop_with_its_stack
     assert "Timeout" in r.stderr and 'File "<string>", line 1' in r.stderr
 
 
+NODE_MAIN = """
+import sys
+from rclpy.node import Node
+from hetuav_ros.core.errors import HetuavError
+from hetuav_ros.transport import ros2
+
+class Role:
+    def run(self, spin_once):
+        spin_once(0.01)
+        if sys.argv[1] == "bug":
+            raise RuntimeError("a bug in the role")
+        if sys.argv[1] == "bad":
+            raise HetuavError("parameter uav is required")
+        return 7
+
+    def finish(self):
+        print("finished", flush=True)
+
+class Probe(Node):
+    def __init__(self, context=None, executor=None):
+        super().__init__("probe", context=context, start_parameter_services=False, enable_rosout=False)
+        self.role = Role()
+
+ros2.run_node_main(Probe, "probe", [], usage_exit=2)
+print("not reached")
+"""
+
+
+@pytest.mark.parametrize("case, status", [("ok", 7), ("bug", 1), ("bad", 2)])
+def test_a_node_process_ends_with_its_role_s_status_after_closing_its_outputs(case, status, clean_machine):
+    """``run_node_main`` ends the process itself (no rclpy clean-up): with the role's status,
+    1 and the traceback for a bug, ``usage_exit`` and one line for bad input; the role's
+    outputs are closed (``finish``) in every case, and nothing runs after it; the launcher's
+    ``fastdds shm clean`` (here the fixture's) removes the shared-memory files it leaves."""
+    r = subprocess.run([sys.executable, "-c", NODE_MAIN, case], capture_output=True, text=True, timeout=120,
+                       cwd=ROOT)
+    assert r.returncode == status, r.stderr[-2000:]
+    assert r.stdout.split() == ["finished"]
+    if case == "bug":
+        assert "RuntimeError: a bug in the role" in r.stderr
+    if case == "bad":
+        assert "probe: error: parameter uav is required" in r.stderr
+
+
+def test_tear_down_shuts_the_executor_down_before_it_destroys_anything(monkeypatch):
+    """``ros2.tear_down``: the executor lets go of the node's entities first, then the
+    transports destroy theirs, then the node and the context go (the order that avoids the
+    hang in ``EventsExecutor.shutdown``); with no executor or node it skips them."""
+    from hetuav_ros.transport import ros2
+
+    calls = []
+
+    class Fake:
+        def __init__(self, name):
+            self.name = name
+
+        def shutdown(self):
+            calls.append(f"{self.name}.shutdown")
+
+        def destroy_node(self):
+            calls.append(f"{self.name}.destroy_node")
+
+    monkeypatch.setattr(ros2.rclpy, "try_shutdown", lambda context: calls.append(f"try_shutdown({context})"))
+    ros2.tear_down("ctx", Fake("executor"), Fake("node"),
+                   closers=(lambda: calls.append("transport.close"), lambda: calls.append("bridge.close")))
+    assert calls == ["executor.shutdown", "transport.close", "bridge.close", "node.destroy_node", "try_shutdown(ctx)"]
+    calls.clear()
+    ros2.tear_down("ctx")
+    assert calls == ["try_shutdown(ctx)"]
+
+
 def test_uavs_leave_by_themselves_when_the_world_is_killed(clean_machine):
     """SIGKILL the world mid-mission: every UAV stops by its own rule (the world's liveliness
     lost, then world-lost grace seconds of silence), each with its own log line; the launcher

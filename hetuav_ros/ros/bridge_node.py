@@ -25,7 +25,6 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m hetuav_ros.ros.bridge_node -p names:=... -p ros2_names:=... -p zenoh_connect:=...``."""
     import signal
 
-    import rclpy
     from rclpy.executors import ExternalShutdownException
 
     from ..transport import ros2
@@ -64,16 +63,8 @@ def main(argv: list[str] | None = None) -> int:
             log.info("stopped: %s", bridge.relayed)
         return 0
     finally:
-        if bridge is not None:
-            bridge.close()
-        for t in (zen, ros):
-            if t is not None:
-                t.close()
-        if node is not None:
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=context)
+        closers = [x.close for x in (bridge, zen) if x is not None]
+        ros2.tear_down(context, executor, node, closers=closers + ([ros.close] if ros is not None else []))
 
 
 if __name__ == "__main__":

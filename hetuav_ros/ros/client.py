@@ -63,13 +63,7 @@ class SwarmClient:
         executor.add_node(node)
         tr = ros2.RosTransport(node, executor)
 
-        def close() -> None:
-            tr.close()
-            node.destroy_node()
-            executor.shutdown()
-            import rclpy
-            rclpy.try_shutdown(context=context)
-        self._close = close
+        self._close = lambda: ros2.tear_down(context, executor, node, closers=(tr.close,))
         return tr
 
     def __enter__(self) -> "SwarmClient":

@@ -69,7 +69,24 @@ def _spec(p: dict[str, Any]) -> MissionSpec:
     return spec
 
 
-class UavRole:
+class _Role:
+    """What the two roles share at the end: ``finish`` closes the outputs that are not the
+    transport (the recording), ``close`` the transport too."""
+
+    recorder: Any = None
+    transport: Transport
+
+    def finish(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+
+    def close(self) -> None:
+        self.finish()
+        self.transport.close()
+
+
+class UavRole(_Role):
     """One UAV: ``UavAgent`` on ``transport``, built from ``UAV_PARAMETERS``-shaped ``params``."""
 
     def __init__(self, params: dict[str, Any], transport: Transport):
@@ -113,13 +130,8 @@ class UavRole:
         except (OSError, ValueError) as e:
             self.log.error("could not write the stats file %s: %s", path, e)
 
-    def close(self) -> None:
-        if self.recorder is not None:
-            self.recorder.close()
-        self.transport.close()
 
-
-class WorldRole:
+class WorldRole(_Role):
     """The world simulator: ``WorldAgent`` on ``transport``, built from ``WORLD_PARAMETERS``-shaped ``params``."""
 
     def __init__(self, params: dict[str, Any], transport: Transport):
@@ -244,11 +256,6 @@ class WorldRole:
         for line in problems:
             self.log.error("schedule invalid: %s", line)
         return EXIT_COMPLETE if summary["mission_complete"] else EXIT_INCOMPLETE
-
-    def close(self) -> None:
-        if self.recorder is not None:
-            self.recorder.close()
-        self.transport.close()
 
 
 def mission_summary(agent: WorldAgent, problems: list[str]) -> dict[str, Any]:

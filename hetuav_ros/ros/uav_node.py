@@ -55,9 +55,6 @@ class UavNode(Node):
         self.role = UavRole(params, ros2.RosTransport(self, executor))
         self.log, self.agent, self.transport = self.role.log, self.role.agent, self.role.transport
 
-    def close(self) -> None:
-        self.role.close()
-
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``uav_node`` console script (Humble/Jazzy/Kilted alike: no ``with rclpy.init()``)."""

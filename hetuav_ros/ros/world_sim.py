@@ -56,9 +56,6 @@ class WorldSimNode(Node):
         self.params, self.log, self.agent = self.role.params, self.role.log, self.role.agent
         self.instance, self.transport = self.role.instance, self.role.transport
 
-    def close(self) -> None:
-        self.role.close()
-
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``world_sim`` console script."""

@@ -19,11 +19,13 @@ on these wheels).
 from __future__ import annotations
 
 import faulthandler
+import logging
 import os
 import sys
 import threading
 import time
-from typing import Any
+import traceback
+from typing import Any, NoReturn
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -237,6 +239,20 @@ def init(args: list[str] | None = None, domain_id: int | None = None):
     return context
 
 
+def tear_down(context, executor=None, node=None, closers=()) -> None:
+    """The clean-up order of a process's rclpy objects (rclpy's own examples'): the executor
+    first, then ``closers`` (the transports' ``close``: they destroy their subscriptions and
+    timers), the node, the context: the CLI's client (its process goes on) and the bridge. A
+    node process ends without it (``run_node_main``)."""
+    if executor is not None:
+        executor.shutdown()
+    for close in closers:
+        close()
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
 class _StuckWatch:
     """``exit_if_stuck``'s two watchdogs; ``cancel()`` stops both."""
 
@@ -253,11 +269,10 @@ def exit_if_stuck(prog: str, timeout_s: float, code: int) -> _StuckWatch:
     clean-up steps that can hang. ``rclpy``'s ``EventsExecutor.shutdown`` hung once for
     minutes in a world process whose mission was over and whose outputs were written
     (2026-12-13, S4, load average 60), and the launcher waited on it. A Python timer exits
-    with status ``code``; it needs the GIL, and a UAV whose role was over has been seen to
-    stay in its clean-up past it (2 of 4 S4 missions, 2026-12-18, docs/ROS.md), so a call
-    holding the GIL hung. ``faulthandler``'s watchdog, a C thread, is the backstop
-    ``STUCK_BACKSTOP_S`` later: it writes every thread's Python stack to stderr (the log
-    file) and exits with status 1."""
+    with status ``code``; it needs the GIL, and a clean-up that hangs holding it (rclpy's
+    destruction of DDS entities did: ``run_node_main``) starves it.
+    ``faulthandler``'s watchdog, a C thread, is the backstop ``STUCK_BACKSTOP_S`` later: it
+    writes every thread's Python stack to stderr (the log file) and exits with status 1."""
 
     def stuck() -> None:
         sys.stderr.write(f"{prog}: rclpy clean-up still running after {timeout_s:g} s: exiting without it\n")
@@ -271,40 +286,63 @@ def exit_if_stuck(prog: str, timeout_s: float, code: int) -> _StuckWatch:
     return _StuckWatch(timer)
 
 
-def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: int = 2) -> int:
+def leave_now(status: int) -> NoReturn:
+    """End this process with ``status`` at once, without rclpy's clean-up: stdio and the
+    logging handlers are flushed, nothing DDS is destroyed. Peers see its participant go by
+    its lease; Fast DDS's shared-memory files of the process stay until ``fastdds shm clean``
+    (the launcher runs it at the end: ``dds.clean_shm``)."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
+
+
+def run_node_main(node_factory, prog: str, args: list[str] | None, usage_exit: int = 2) -> NoReturn:
     """The body of a node's console-script ``main`` (Humble/Jazzy/Kilted alike: no
     ``with rclpy.init()``): init a context, build the node with ``node_factory(context=,
-    executor=)``, run its role on a ``spin_once`` loop, and always clean up (at most
-    ``CLEANUP_TIMEOUT_S``: ``exit_if_stuck``). Exit status: the role's, ``usage_exit`` on bad
-    input (one line on stderr), 130 on Ctrl-C / SIGTERM."""
-    import rclpy
+    executor=)`` (a node with a ``role``), run its role on a ``spin_once`` loop, close the
+    role's outputs that are not the transport (``role.finish``: the recording; at most
+    ``CLEANUP_TIMEOUT_S``, ``exit_if_stuck``) and end the process (``leave_now``). Exit
+    status: the role's, ``usage_exit`` on bad input (one line on stderr), 130 on Ctrl-C /
+    SIGTERM.
+
+    The DDS entities are not destroyed: the process ends with them. Destroying them hung, in
+    a C call holding the GIL, in UAV processes whose role was over and whose outputs were
+    written: a subscription's ``destroy``, ``destroy_node`` or ``EventsExecutor.shutdown``,
+    in either order (with the node destroyed first, 2 of 4 S4 missions had one such UAV; with
+    the executor shut down first, 3 of 8; 2026-12-18, the stacks from ``exit_if_stuck``'s
+    backstop), and a hung process then ended with status 1 after 11 s. Without them, 0 of 8
+    hung; the price is that peers see the process go by its liveliness lease instead of at
+    once, and in 2 of those 8 missions the world did not see one UAV go within its 5 s wait
+    at the end (``roles.END_WAIT_S``; it then waits 2 s for acknowledgements and leaves)."""
     from rclpy.executors import ExternalShutdownException
 
     from ..core.errors import HetuavError
 
     context = init(args=sys.argv if args is None else args)
     node = None
-    executor = None
-    status = 1  # what the process exits with if the clean-up hangs
+    status = 1
     try:
         executor = new_executor(context=context)
         node = node_factory(context=context, executor=executor)
         executor.add_node(node)
         status = node.role.run(lambda timeout: executor.spin_once(timeout_sec=timeout))
-        return status
     except HetuavError as e:
         sys.stderr.write(f"{prog}: error: {e}\n")
         status = usage_exit
-        return status
     except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C, SIGTERM (rclpy's handler)
         status = 130
-        return status
-    finally:
-        watchdog = exit_if_stuck(prog, CLEANUP_TIMEOUT_S, status)
+    except BaseException:  # a bug: its traceback in the log, status 1
+        traceback.print_exc()
+        status = 1
+    watchdog = exit_if_stuck(prog, CLEANUP_TIMEOUT_S, status)
+    try:
         if node is not None:
-            node.close()
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=context)
-        watchdog.cancel()
+            node.role.finish()
+    except Exception:
+        traceback.print_exc()
+    watchdog.cancel()
+    leave_now(status)
