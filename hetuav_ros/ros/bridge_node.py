@@ -63,8 +63,7 @@ def main(argv: list[str] | None = None) -> int:
             log.info("stopped: %s", bridge.relayed)
         return 0
     finally:
-        closers = [x.close for x in (bridge, zen) if x is not None]
-        ros2.tear_down(context, executor, node, closers=closers + ([ros.close] if ros is not None else []))
+        ros2.tear_down(context, executor, node, closers=[x.close for x in (bridge, zen, ros) if x is not None])
 
 
 if __name__ == "__main__":

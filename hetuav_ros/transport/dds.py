@@ -57,8 +57,9 @@ DEATH_GRACE_S = 0.45
 """How long a lost DDS liveliness must last before the world fails the UAV (``death_grace``).
 Lease + grace (0.95 s) bounds the notice of a killed UAV (target <= 1 s)."""
 CLEANUP_TIMEOUT_S = 10.0
-"""How long a node's rclpy clean-up may take before the process exits anyway
-(``ros2.run_node_main``; the launcher waits this long on top of a UAV's own leaving rule)."""
+"""How long a node process's last step, closing its outputs (``ros2.run_node_main``: the
+recording), may take before the process exits anyway (``ros2.exit_if_stuck``); the launcher
+waits this long on top of a UAV's own leaving rule."""
 STUCK_BACKSTOP_S = 1.0
 """Seconds after ``CLEANUP_TIMEOUT_S`` that the GIL-free backstop of ``ros2.exit_if_stuck``
 ends a process whose clean-up hung holding the GIL."""
