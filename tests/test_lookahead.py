@@ -370,8 +370,12 @@ def test_a_task_hidden_at_the_start_is_in_no_plan_until_it_appears():
         v = sim.view()
         sim.act(planner.decide(v))
     assert sim.schedule().metrics["success_rate"] == 1.0
-    late = [f.plan for events, f in planner.own.values() if not events[1]]  # planned after every task appeared
+    late = [f for events, f in planner.own.values() if not events[1]]  # planned after every task appeared
     assert late
+    # the view looks nominal again then, but the common plan (the whole mission from t = 0) is
+    # not the residual mission's: every UAV plans what is left instead
+    assert all(f is not planner.follower and f.plan is not planner.common_plan() for f in late)
+    late = [f.plan for f in late]
     # a plan made once every task had appeared holds some of the tasks hidden at the start
     assert any(hidden & {j for seq in plan.sequences for j in seq} for plan in late)
 

@@ -273,17 +273,20 @@ class LookaheadPlanner(OnlinePlanner):
         return self.follower.plan
 
     def _own_follower(self, view: UavView) -> PlanTeacher:
-        """``base=plan``: the plan UAV ``view.uav`` follows now. The common plan while its view
-        shows the nominal mission (no UAV failed, no task hidden or added); otherwise a plan of
-        the residual mission as its view shows it (GA, the episode seed), made by the UAV itself
-        at its first decision after the event (``replan=events``, kept until the next event) or
-        at its first decision only (``replan=never``). A hidden task is in no plan."""
+        """``base=plan``: the plan UAV ``view.uav`` follows now. The common plan while its views
+        have shown nothing but the nominal mission (no UAV failed, no task hidden or added);
+        otherwise a plan of the residual mission as its view shows it (GA, the episode seed),
+        made by the UAV itself at its first decision after the event (``replan=events``, kept
+        until the next event) or at its first decision only (``replan=never``). A hidden task
+        is in no plan. Once the last hidden task has appeared a view looks nominal again, but
+        the common plan (the whole mission from t = 0) is not the residual mission's: a UAV
+        that has left the common plan never returns to it."""
         u = int(view.uav)
         events = _events(view)
         own = self.own.get(u)
         if own is not None and (own[0] == events or self.replan == "never"):
             return own[1]
-        if events == ((), (), self.nominal.p):
+        if events == ((), (), self.nominal.p) and (own is None or own[1] is self.follower):
             self.common_plan()
             follower = self.follower
         else:
