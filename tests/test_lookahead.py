@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from hetuav_ros.core.config import SimConfig
 from hetuav_ros.core.errors import InputError
 from hetuav_ros.core.generator import generate_scenario
 from hetuav_ros.core.model import Instance, Task, UavType
@@ -14,6 +15,7 @@ from hetuav_ros.core.simulator import Simulator
 from hetuav_ros.core.validate import validate_schedule
 from hetuav_ros.core.view import DONE, FLYING, OPEN
 from hetuav_ros.planners import get_planner, run_episode
+from hetuav_ros.planners.base import rules_for
 from hetuav_ros.planners.lookahead import LookaheadPlanner
 from hetuav_ros.planners.spec import planner_from_spec
 from hetuav_ros.ros.in_process import run_mission
@@ -47,6 +49,10 @@ def same_view(a, b) -> bool:
         if f.name == "instance":
             continue
         x, y = getattr(a, f.name), getattr(b, f.name)
+        if x is None or y is None or dataclasses.is_dataclass(x):
+            if (x is None) != (y is None) or (x is not None and not same_view(x, y)):
+                return False
+            continue
         if not np.allclose(np.asarray(x, dtype=float), np.asarray(y, dtype=float), atol=1e-9):
             return False
     return True
@@ -253,6 +259,7 @@ def test_a_lockstep_swarm_with_the_policy_base_decides_as_run_episode(policy_fil
     ("lookahead:replan=always", "replan"), ("lookahead:replan_gens=0", "replan_gens"),
     ("lookahead:plan_top=-1", "plan_top"), ("lookahead:plan_top=x", "plan_top"),
     ("lookahead:replan_top=-2", "replan_top"), ("lookahead:replan_top=1.5", "replan_top"),
+    ("lookahead:rules=offline", "rules"), ("lookahead:rules=plan,base=earliest", "rules"),
 ])
 def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
     with pytest.raises(InputError) as e:
@@ -345,6 +352,49 @@ def test_after_a_failure_each_uav_replans_the_residual_mission_itself():
     assert validate_schedule(inst, sim.schedule()) == [] and validate_schedule(inst, sim2.schedule()) == []
 
 
+def test_every_uav_replans_from_the_residual_mission_of_the_re_plan_point():
+    """After a failure every UAV, also one that was executing at the re-plan point and decides
+    only when its task ends, plans from the same residual mission (``UavView.replan_start``:
+    the state of the first decision after the re-plan point), so they all hold one plan."""
+    from hetuav_ros.core.view import EXECUTING, residual_start
+
+    inst = generate_scenario("S2", 1)
+    planner = LookaheadPlanner(budget=1, base="plan", plan_gens=2, replan_gens=2)
+    planner.reset(inst, 0)
+    sim = Simulator(inst, seed=0, failures={0: 6.0}, config=rules_for(planner, SimConfig()))
+    first_after, executing_then = None, set()
+    while not sim.done:
+        v = sim.view()
+        if sim.replan_points == 0:
+            assert v.replan_start is None
+        elif first_after is None:  # the first decision after the re-plan point
+            first_after = residual_start(v)
+            executing_then = {int(u) for u in np.flatnonzero(v.uav_state == EXECUTING)}
+        if first_after is not None:
+            assert same_view(v.replan_start, first_after)  # every later view carries it
+        sim.act(planner.decide(v))
+    assert sim.replan_points == 1 and executing_then
+    after = {u: f.plan for u, (events, f) in planner.own.items() if events[0] == (0,)}
+    assert executing_then & set(after)  # UAVs that were executing at the failure re-planned later
+    assert len({tuple(map(tuple, plan.sequences)) for plan in after.values()}) == 1  # one plan for all
+    assert validate_schedule(inst, sim.schedule()) == []
+
+
+def test_rules_plan_runs_the_mission_in_plan_mode():
+    """``rules=plan``: the world and the model in plan mode (``rules_for``); a UAV the plan
+    leaves idle may go home while a task it could help is open."""
+    inst = generate_scenario("S1", 4)
+    planner = planner_from_spec("lookahead:budget=2,plan_gens=2,replan_gens=2,rules=plan")
+    assert rules_for(planner, SimConfig()).plan_mode and planner.config.plan_mode
+    assert not rules_for(planner_from_spec("lookahead"), SimConfig()).plan_mode
+    from hetuav_ros.core.config import Perturbation
+
+    s = run_episode(inst, planner, seed=1, perturbation=Perturbation(failure_prob=0.5, dynamic_rate=0.3))
+    assert s.sim["plan_mode"] is True and s.sim["replan_on_events"] is True
+    assert planner.settings()["rules"] == "plan"
+    assert validate_schedule(inst, s) == []
+
+
 def test_a_task_hidden_at_the_start_is_in_no_plan_until_it_appears():
     """Dynamic tasks: the plan of the first decisions covers the tasks visible then (no UAV
     knows the others); a UAV's first decision after they appeared plans them too."""
@@ -399,21 +449,26 @@ def test_replanning_in_process_equals_one_planner_per_uav():
     assert without_planner(a.schedule()) == without_planner(b.schedule())
 
 
-def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode():
+@pytest.mark.parametrize("spec", ["lookahead:budget=2,plan_gens=2,replan_gens=2",
+                                  "lookahead:budget=2,plan_gens=2,replan_gens=2,rules=plan",
+                                  "lookahead:budget=1,plan_gens=2,replan_gens=2,plan_top=0"])
+def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode(spec):
     """Re-plan points and re-plans under failures and appearing tasks: one agent per UAV,
-    each on its belief (a re-plan point releases the pre-locks made before it), gives exactly
-    run_episode's schedule, which validates."""
+    each on its belief (a re-plan point releases the pre-locks made before it; the first
+    world state after it, sent to every UAV, is the residual mission they all plan from),
+    gives exactly run_episode's schedule, which validates; in plan mode too."""
     from hetuav_ros.core.config import Perturbation
 
-    inst = generate_scenario("S1", 4)
-    spec = "lookahead:budget=2,plan_gens=2,replan_gens=2"
+    inst = generate_scenario("S1", 4)  # (the third spec: a UAV executing at a re-plan point plans later)
     pert = Perturbation(failure_prob=0.5, dynamic_rate=0.3)
     ref = run_episode(inst, planner_from_spec(spec), seed=1, perturbation=pert)
     assert ref.sim["replan_on_events"] is True  # the planner's rules (planners.base.rules_for)
     kinds = {e.kind for e in ref.events}
     assert {"failure", "appear"} <= kinds
     assert validate_schedule(inst, ref) == []
-    res = run_mission(inst, planner=spec, seed=1, perturbation=pert)
+    # states addressed only to the UAVs they concern (no periodic state for all), so a UAV
+    # that was executing at a re-plan point has the state after it only because it is sent to all
+    res = run_mission(inst, planner=spec, seed=1, perturbation=pert, address_all_every=1e9)
     assert without_planner(res.schedule) == without_planner(ref)
     assert res.world.stats.cct_mismatch == 0 and res.world.stats.rejected_decisions == 0
     never = run_episode(inst, planner_from_spec(spec + ",replan=never"), seed=1, perturbation=pert)

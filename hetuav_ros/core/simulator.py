@@ -63,27 +63,11 @@ from .model import Instance, Task
 from .rules import EXPIRED, cct_countdown, countdown_status, legal_actions, remaining_requirement, travel_time
 from .schedule import Event, Schedule, Segment, TaskRecord, TaskRun, UavTimeline
 from .view import (AT_BASE, CANCELLED, DONE, EXECUTING, FAILED, FLYING, HIDDEN, NO_TARGET, OPEN, RUNNING,
-                   TASK_FAILED, TASK_STATE_NAMES, WAITING, UavView)
+                   TASK_FAILED, TASK_STATE_NAMES, WAITING, StartState, UavView, residual_start)
 
 # Event kinds, in the order events of one instant are processed.
 _APPEAR, _TASK_DONE, _ARRIVE, _READY, _EXPIRE, _FAIL = 0, 1, 2, 3, 4, 5
 _INF = math.inf
-
-
-@dataclass(frozen=True)
-class StartState:
-    """A mid-mission state to simulate from (re-planning on a residual problem, plan evaluation).
-
-    UAV u is at ``uav_pos[u]`` and becomes free at ``uav_ready[u]`` (>= ``t``); UAVs not
-    ``alive`` are out; only tasks in ``task_open`` remain to be done (the others count as done).
-    A schedule simulated from a StartState covers only the residual mission.
-    """
-
-    t: float
-    uav_pos: np.ndarray
-    uav_ready: np.ndarray
-    alive: np.ndarray
-    task_open: np.ndarray
 
 
 def _stream(seed: int, name: int) -> np.random.Generator:
@@ -228,6 +212,9 @@ class Simulator:
         self.events: list[Event] = []
         self.decisions = 0
         self.replan_points = 0
+        self.replan_start: StartState | None = None
+        """The residual mission at the first decision after the latest re-plan point (``UavView.replan_start``)."""
+        self._replan_unseen = False
         self.rollbacks = np.zeros(n, dtype=np.int64)
         self._last_rollbacks = np.zeros(n, dtype=np.int64)
         self.timeout = self.deadlock = False
@@ -286,6 +273,7 @@ class Simulator:
     def _restore_view(self, view: UavView) -> None:
         """Set the state of ``from_view`` (see there); the queue holds what the view implies."""
         inst, t = self.inst, float(view.t)
+        self.replan_start = view.replan_start
         self.t = t
         status = np.asarray(view.task_status, dtype=np.int64)
         self.task_status = np.where(status == HIDDEN, DONE, status)
@@ -414,6 +402,7 @@ class Simulator:
             uav_rem_exec=rem_exec, uav_rem_flight=rem_flight, uav_waiting=waiting,
             task_status=self.task_status.copy(), task_remaining=remaining,
             task_rem_exec=task_rem_exec, t_hist=self.t_hist, uav_deadline=self.deadline.copy(),
+            replan_start=self.replan_start,
         )
 
     def act(self, action: int) -> None:
@@ -575,6 +564,12 @@ class Simulator:
     # ------------------------------------------------------------------ time
     def _advance(self) -> None:
         """Process events until some UAV must decide or the episode ends."""
+        self._process_events()
+        if self._replan_unseen and self._pending and not self.done:
+            self._replan_unseen = False
+            self.replan_start = residual_start(self.view())
+
+    def _process_events(self) -> None:
         while not self._pending and not self.done:
             if self._wake_check:
                 self._wake_idle()
@@ -645,6 +640,7 @@ class Simulator:
     def _replan_point(self, freed: list[int]) -> None:
         """Every alive UAV not executing a task drops its pre-lock and decides again."""
         self.replan_points += 1
+        self._replan_unseen = True  # replan_start: taken at the next decision (``_advance``)
         for u in range(self.inst.n):
             state = self.state[u]
             if state == FAILED or (state == EXECUTING and self._open_kind[u] == "execute"):

@@ -18,6 +18,22 @@ from .states import (AT_BASE, CANCELLED, DONE, EXECUTING, FAILED, FLYING, HIDDEN
                      OPEN, OUT_OF_MISSION, RUNNING, TASK_FAILED, TASK_STATE_NAMES, UAV_STATE_NAMES, WAITING)
 
 
+@dataclass(frozen=True)
+class StartState:
+    """A mid-mission state to simulate from (re-planning on a residual problem, plan evaluation).
+
+    UAV u is at ``uav_pos[u]`` and becomes free at ``uav_ready[u]`` (>= ``t``); UAVs not
+    ``alive`` are out; only tasks in ``task_open`` remain to be done (the others count as done).
+    A schedule simulated from a StartState covers only the residual mission.
+    """
+
+    t: float
+    uav_pos: np.ndarray
+    uav_ready: np.ndarray
+    alive: np.ndarray
+    task_open: np.ndarray
+
+
 @dataclass
 class UavView:
     """One UAV's knowledge at decision time ``t``. Arrays are owned by the caller; don't mutate.
@@ -60,6 +76,12 @@ class UavView:
     """(n,) float: simulation time at which each UAV's CCT countdown expires (inf: no live
     countdown); None where the source does not know them. The simulator knows them; a UAV
     node hears them in the others' pre-lock broadcasts."""
+    replan_start: StartState | None = None
+    """The residual mission (``residual_start``) at the first decision after the world's
+    latest re-plan point (``SimConfig.replan_on_events``), the same for every UAV, also for
+    one that was executing then and decides later; None before any re-plan point. The
+    simulator takes it from its own state; a UAV node from the first world state after the
+    re-plan point, which the world sends to every UAV."""
 
     @property
     def pos(self) -> np.ndarray:
@@ -73,3 +95,21 @@ class UavView:
         """(p+1,) estimated flight time (nominal speed) from own position to base (0) and each
         task (``rules.flight_times``)."""
         return flight_times(self.instance, self.uav, self.pos)
+
+
+def residual_start(view: UavView) -> StartState:
+    """The residual problem seen from ``view``: alive UAVs at their current positions, free
+    now (an executing UAV: when its execution ends), and the tasks open now."""
+    return residual_start_of(view.t, view.uav_pos, view.uav_state, view.uav_rem_exec, view.task_status)
+
+
+def residual_start_of(t, uav_pos, uav_state, uav_rem_exec, task_status) -> StartState:
+    """``residual_start`` of a view's fields at time ``t``: ``uav_pos`` (n, dim), ``uav_state``
+    and ``uav_rem_exec`` (n,), ``task_status`` (p,)."""
+    t = float(t)
+    uav_state, uav_rem_exec = np.asarray(uav_state), np.asarray(uav_rem_exec, dtype=np.float64)
+    alive = uav_state != FAILED
+    busy = alive & (uav_state == EXECUTING) & (uav_rem_exec > 0)
+    ready = np.where(busy, t + uav_rem_exec, t)
+    return StartState(t=t, uav_pos=np.array(uav_pos, dtype=np.float64), uav_ready=ready,
+                      alive=alive, task_open=np.asarray(task_status) == OPEN)

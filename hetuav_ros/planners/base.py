@@ -24,6 +24,8 @@ class OnlinePlanner:
     replan_points = False
     """True: the planner is built for re-plan points (``SimConfig.replan_on_events``: after a
     UAV failure or a task appearance every UAV not executing decides again); ``rules_for``."""
+    plan_rules = False
+    """True: the planner is built for plan mode (``SimConfig.plan_mode``); ``rules_for``."""
 
     def reset(self, instance: Instance, seed: int) -> None:
         """Called once before each episode."""
@@ -38,12 +40,16 @@ class OnlinePlanner:
 
 def rules_for(planner: Any, config: SimConfig) -> SimConfig:
     """The rules of the world ``planner`` decides in: ``config``, with re-plan points when the
-    planner asks for them (``OnlinePlanner.replan_points``). Every place that runs an online
+    planner asks for them (``OnlinePlanner.replan_points``) and in plan mode when it asks for
+    that (``plan_rules``: the look-ahead's ``rules=plan``). Every place that runs an online
     planner applies it (``run_episode``, the in-process swarm, the launcher's world and UAV
     nodes), so they all play by the same rules."""
+    changes = {}
     if getattr(planner, "replan_points", False) and not config.replan_on_events:
-        return SimConfig(**{**config.to_dict(), "replan_on_events": True})
-    return config
+        changes["replan_on_events"] = True
+    if getattr(planner, "plan_rules", False) and not config.plan_mode:
+        changes["plan_mode"] = True
+    return SimConfig(**{**config.to_dict(), **changes}) if changes else config
 
 
 @dataclass

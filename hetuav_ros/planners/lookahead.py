@@ -29,13 +29,14 @@ intentions built from what they broadcast):
    UAVs follow it under the online rules: plans of the same plan-mode makespan differ there,
    by CCT countdowns that expire while a partner is still on its way. After an event its
    view shows (a UAV failed, a task appeared or was requested at run time), a UAV re-plans
-   the residual mission (``replan.residual_start`` of its view: the UAVs where they are, the
-   open tasks) at its first decision after it, with a small GA and the episode seed, and
-   follows that plan until the next event. With ``replan=events`` the planner asks for
-   re-plan points (``replan_points``, ``base.rules_for``): at the event every UAV that is
-   not executing drops its pre-lock and decides at once, so those UAVs see the same residual
-   mission and make the same plan; a UAV that was executing makes its own when its task
-   ends, from that later view. A task hidden at the start is in no plan until a view shows it.
+   the residual mission (``UavView.replan_start``: the UAVs where they were and the open
+   tasks at the first decision after the world's latest re-plan point) at its first
+   decision after it, with a small GA and the episode seed, and follows that plan until the
+   next event. With ``replan=events`` the planner asks for re-plan points (``replan_points``,
+   ``base.rules_for``): at the event every UAV that is not executing drops its pre-lock and
+   decides at once; every UAV, also one that was executing then and decides later, plans
+   from the same residual mission and so makes the same plan. A task hidden at the start is
+   in no plan until a view shows it.
 4. **Choice.** The lowest play-out cost: the model's makespan plus ``t_limit`` per task left
    undone; ties go to the lower sum of task completion times (a schedule that finishes its
    other tasks earlier), then to the earlier candidate (the prior's order, so the base's own
@@ -97,12 +98,11 @@ from ..core.config import SimConfig
 from ..core.errors import InputError
 from ..core.model import Instance
 from ..core.simulator import Simulator
-from ..core.view import CANCELLED, DONE, FAILED, HIDDEN, TASK_FAILED, UavView
+from ..core.view import CANCELLED, DONE, FAILED, HIDDEN, TASK_FAILED, UavView, residual_start
 from .base import OnlinePlanner, Plan, register
 from .follow import PlanTeacher, cached_plan
 from .ga import GaPlanner
 from .policy import PolicyPlanner
-from .replan import residual_start
 from .simple import EarliestStartPlanner, GreedyPlanner
 
 DEFAULT_BUDGET = 8
@@ -111,6 +111,8 @@ BASES = ("greedy", "earliest", "policy", "plan")
 DEFAULT_BASE = "plan"
 PRIORS = ("base", "policy", "uniform")
 REPLANS = ("events", "never")
+RULES = ("online", "plan")
+"""``rules``: the rules of the world the look-ahead asks for (``base.rules_for``)."""
 
 
 def makes_a_plan(spec) -> bool:
@@ -161,7 +163,7 @@ class LookaheadPlanner(OnlinePlanner):
     def __init__(self, budget: int = DEFAULT_BUDGET, base: str = DEFAULT_BASE, prior: str = "policy",
                  path: str | None = None, seed: int = 0, time_limit: float | None = None, plan_gens: int = 50,
                  plan_cache: str | None = None, replan: str = "events", replan_gens: int = 10,
-                 plan_top: int = 100, replan_top: int = 0):
+                 plan_top: int = 100, replan_top: int = 0, rules: str = "online"):
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise InputError("budget", budget, "must be an integer >= 0 (play-outs per decision)")
         if base not in BASES:
@@ -178,6 +180,10 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("replan_top", replan_top, "must be an integer >= 0 (plans a re-plan is picked from)")
         if replan not in REPLANS:
             raise InputError("replan", replan, f"must be one of {', '.join(REPLANS)}")
+        if rules not in RULES:
+            raise InputError("rules", rules, f"must be one of {', '.join(RULES)}")
+        if rules == "plan" and base != "plan":
+            raise InputError("rules", rules, "needs base=plan (in plan mode a UAV goes home when its plan says so)")
         if isinstance(replan_gens, bool) or not isinstance(replan_gens, (int, np.integer)) or replan_gens < 1:
             raise InputError("replan_gens", replan_gens, "must be an integer >= 1 (GA generations of a re-plan)")
         if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float))
@@ -185,8 +191,14 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("time_limit", time_limit, "must be a finite number of seconds > 0, or omitted")
         self.budget, self.base, self.prior = int(budget), base, prior
         self.seed, self.time_limit = int(seed), time_limit
-        self.config = SimConfig()
-        """The rules the model plays by: the paper's (CCT on, its parameters)."""
+        self.rules = rules
+        self.plan_rules = rules == "plan"
+        """``rules=plan``: the world runs in plan mode (``base.rules_for``): any open task and the
+        base are legal and idle UAVs are woken only at re-plan points, so a UAV the plan leaves
+        idle goes home instead of taking a task planned for another."""
+        self.config = SimConfig(plan_mode=self.plan_rules)
+        """The rules the model plays by: the paper's (CCT on, its parameters), in plan mode with
+        ``rules=plan``."""
         self.rule = GreedyPlanner() if base == "greedy" else EarliestStartPlanner()
         """The rule-based base policy (stateless; unused with ``base=policy``; ``plan``'s fallback)."""
         if plan_cache is not None and (not isinstance(plan_cache, str) or not plan_cache):
@@ -232,6 +244,8 @@ class LookaheadPlanner(OnlinePlanner):
             s["seed"] = self.seed
         if self.time_limit is not None:
             s["time_limit"] = self.time_limit
+        if self.plan_rules:
+            s["rules"] = self.rules
         if self.base == "plan":
             s["plan_gens"] = self.plan_gens
             s["plan_top"] = self.plan_top
@@ -290,7 +304,12 @@ class LookaheadPlanner(OnlinePlanner):
             self.common_plan()
             follower = self.follower
         else:
-            plan = cached_plan(self.replanner, view.instance, self.episode_seed, start=residual_start(view),
+            # the residual mission at the world's latest re-plan point, the same for every UAV
+            # (one that was executing then plans what the others planned); else its own view's
+            start = view.replan_start
+            if start is None or start.task_open.shape[0] != view.instance.p:  # (a task requested since)
+                start = residual_start(view)
+            plan = cached_plan(self.replanner, view.instance, self.episode_seed, start=start,
                                cache_dir=self.plan_cache, memo=self.plans)
             plan.check(view.instance)
             follower = self.follower.following(plan)

@@ -39,8 +39,8 @@ import numpy as np
 from ..core.config import Perturbation, SimConfig
 from ..core.model import Instance
 from ..core.schedule import Schedule
-from ..core.simulator import Simulator, StartState
-from ..core.view import EXECUTING, FAILED, HIDDEN, OPEN, RUNNING, UavView
+from ..core.simulator import Simulator
+from ..core.view import EXECUTING, FAILED, HIDDEN, OPEN, RUNNING, UavView, residual_start
 from .base import OfflinePlanner, OnlinePlanner, Plan
 from .follow import PlanFollower
 
@@ -107,16 +107,6 @@ class ReplanningFollower(OnlinePlanner):
         plan.check(inst)
         return plan
 
-
-def residual_start(view: UavView) -> StartState:
-    """The residual problem seen from ``view``: alive UAVs at their current positions, free
-    now (an executing UAV: when its execution ends), and the tasks open now."""
-    t = float(view.t)
-    alive = view.uav_state != FAILED
-    busy = alive & (view.uav_state == EXECUTING) & (view.uav_rem_exec > 0)
-    ready = np.where(busy, t + view.uav_rem_exec, t)
-    return StartState(t=t, uav_pos=np.array(view.uav_pos, dtype=np.float64), uav_ready=ready,
-                      alive=alive, task_open=view.task_status == OPEN)
 
 
 def run_episode_replanning(instance: Instance, planner: OfflinePlanner, seed: int = 0,

@@ -38,7 +38,7 @@ import numpy as np
 from ..core.config import SimConfig
 from ..core.model import Instance
 from ..core.rules import legal_actions, prelock_live, prelock_supply, remaining_requirement, target
-from ..core.view import EXECUTING, FAILED, NO_TARGET, UavView
+from ..core.view import EXECUTING, FAILED, NO_TARGET, UavView, residual_start_of
 from .messages import MessageRejected, UavBroadcast, WorldState
 
 _INTENT_KINDS = ("prelock", "base", "commit", "rollback")
@@ -58,6 +58,9 @@ class Belief:
         """Highest sequence number heard from each UAV (any kind)."""
         self.heard = np.zeros(n, dtype=bool)
         self.world: WorldState | None = None
+        self.replan_world: WorldState | None = None
+        """The first world state after the world's latest re-plan point (the world sends it to
+        every UAV): ``UavView.replan_start``."""
 
     # ---------------------------------------------------------------- updates
     def hear(self, msg: UavBroadcast) -> None:
@@ -86,6 +89,8 @@ class Belief:
             raise MessageRejected(reason, f"world seq {state.seq} after seq {self.world.seq}")
         if state.phase != "discovery":
             self.world = state
+            if state.replans > (0 if self.replan_world is None else self.replan_world.replans):
+                self.replan_world = state
 
     def has_heard(self, applied: list[int]) -> bool:
         """True when every broadcast the world has applied has been heard here."""
@@ -161,5 +166,14 @@ class Belief:
             uav_waiting=np.asarray(ws.uav_waiting, dtype=np.float64),
             task_status=status, task_remaining=remaining,
             task_rem_exec=np.asarray(ws.task_rem_exec, dtype=np.float64),
-            t_hist=float(ws.t_hist), uav_deadline=self.deadlines(intents),
+            t_hist=float(ws.t_hist), uav_deadline=self.deadlines(intents), replan_start=self._replan_start(),
         )
+
+    def _replan_start(self):
+        """``UavView.replan_start``: the residual mission of the first world state heard after
+        the latest re-plan point, or None before any."""
+        ws = self.replan_world
+        if ws is None:
+            return None
+        return residual_start_of(ws.t, np.asarray(ws.uav_pos, dtype=np.float64).reshape(-1, self.inst.dim),
+                                 ws.uav_state, ws.uav_rem_exec, ws.task_status)

@@ -35,7 +35,9 @@ Protocol (docs/ROS.md has the diagrams):
 - Addressing: a running state names in ``to`` the UAVs it concerns (``_addressees``): the
   deciders, the UAVs whose rollback it waits for, those whose physical state changed since
   the last state, and those whose target task started, ended or failed since then; every
-  ``address_all_every`` seconds (and in discovery and at the end) it is for everyone. A UAV
+  ``address_all_every`` seconds (and in discovery, at the end and in the first state after a
+  re-plan point, whose residual mission every UAV plans from: ``UavView.replan_start``) it
+  is for everyone. A UAV
   subscribes to its own (``Codec.world_filter``), so it is not woken by the states of the
   other 49: it needs the world's state only when it must decide, commit or roll back, and
   each state names everyone to whom it says something new.
@@ -198,6 +200,7 @@ class WorldAgent(WorldDiscovery, WorldService):
         self.published_instant: tuple | None = None
         self.last_all_wall = -math.inf                    # last state addressed to everyone
         self.sent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (uav_state, task_status, runs) last sent
+        self.sent_replans = 0  # the simulator's re-plan points when the last state was sent
         transport.subscribe(TOPIC_BROADCAST, self.on_broadcast)
         self._init_service(serve)
         transport.declare_alive("world")
@@ -453,7 +456,9 @@ class WorldAgent(WorldDiscovery, WorldService):
         sim = self.sim
         status = sim.task_status
         sent, self.sent = self.sent, (sim.state.copy(), status.copy(), runs)
-        if sent is None or self.finished or now - self.last_all_wall >= self.address_all_every:
+        replanned, self.sent_replans = sim.replan_points != self.sent_replans, sim.replan_points
+        if sent is None or self.finished or replanned or now - self.last_all_wall >= self.address_all_every:
+            # (the first state after a re-plan point: every UAV's UavView.replan_start)
             self.last_all_wall = now
             return None
         state0, status0, runs0 = sent
