@@ -352,14 +352,15 @@ def test_after_a_failure_each_uav_replans_the_residual_mission_itself():
     assert validate_schedule(inst, sim.schedule()) == [] and validate_schedule(inst, sim2.schedule()) == []
 
 
-def test_every_uav_replans_from_the_residual_mission_of_the_re_plan_point():
-    """After a failure every UAV, also one that was executing at the re-plan point and decides
-    only when its task ends, plans from the same residual mission (``UavView.replan_start``:
-    the state of the first decision after the re-plan point), so they all hold one plan."""
+def test_with_plan_rules_every_uav_replans_from_the_residual_mission_of_the_re_plan_point():
+    """rules=plan: after a failure every UAV, also one that was executing at the re-plan point
+    and decides only when its task ends, plans from the same residual mission
+    (``UavView.replan_start``: the state of the first decision after the re-plan point), so
+    they all hold one plan. The views carry it whatever the rules."""
     from hetuav_ros.core.view import EXECUTING, residual_start
 
     inst = generate_scenario("S2", 1)
-    planner = LookaheadPlanner(budget=1, base="plan", plan_gens=2, replan_gens=2)
+    planner = LookaheadPlanner(budget=1, base="plan", plan_gens=2, replan_gens=2, rules="plan")
     planner.reset(inst, 0)
     sim = Simulator(inst, seed=0, failures={0: 6.0}, config=rules_for(planner, SimConfig()))
     first_after, executing_then = None, set()
@@ -449,27 +450,27 @@ def test_replanning_in_process_equals_one_planner_per_uav():
     assert without_planner(a.schedule()) == without_planner(b.schedule())
 
 
-@pytest.mark.parametrize("spec", ["lookahead:budget=2,plan_gens=2,replan_gens=2",
-                                  "lookahead:budget=2,plan_gens=2,replan_gens=2,rules=plan",
-                                  "lookahead:budget=1,plan_gens=2,replan_gens=2,plan_top=0"])
-def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode(spec):
+@pytest.mark.parametrize("spec,seed", [("lookahead:budget=2,plan_gens=2,replan_gens=2", 1),
+                                       ("lookahead:budget=2,plan_gens=2,replan_gens=2,rules=plan", 1),
+                                       ("lookahead:budget=1,plan_gens=2,replan_gens=2,plan_top=0,rules=plan", 0)])
+def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode(spec, seed):
     """Re-plan points and re-plans under failures and appearing tasks: one agent per UAV,
     each on its belief (a re-plan point releases the pre-locks made before it; the first
     world state after it, sent to every UAV, is the residual mission they all plan from),
     gives exactly run_episode's schedule, which validates; in plan mode too."""
     from hetuav_ros.core.config import Perturbation
 
-    inst = generate_scenario("S1", 4)  # (the third spec: a UAV executing at a re-plan point plans later)
+    inst = generate_scenario("S1", 4)  # (the third: a UAV executing at a re-plan point plans later, from replan_start)
     pert = Perturbation(failure_prob=0.5, dynamic_rate=0.3)
-    ref = run_episode(inst, planner_from_spec(spec), seed=1, perturbation=pert)
+    ref = run_episode(inst, planner_from_spec(spec), seed=seed, perturbation=pert)
     assert ref.sim["replan_on_events"] is True  # the planner's rules (planners.base.rules_for)
     kinds = {e.kind for e in ref.events}
     assert {"failure", "appear"} <= kinds
     assert validate_schedule(inst, ref) == []
     # states addressed only to the UAVs they concern (no periodic state for all), so a UAV
     # that was executing at a re-plan point has the state after it only because it is sent to all
-    res = run_mission(inst, planner=spec, seed=1, perturbation=pert, address_all_every=1e9)
+    res = run_mission(inst, planner=spec, seed=seed, perturbation=pert, address_all_every=1e9)
     assert without_planner(res.schedule) == without_planner(ref)
     assert res.world.stats.cct_mismatch == 0 and res.world.stats.rejected_decisions == 0
-    never = run_episode(inst, planner_from_spec(spec + ",replan=never"), seed=1, perturbation=pert)
+    never = run_episode(inst, planner_from_spec(spec + ",replan=never"), seed=seed, perturbation=pert)
     assert never.sim["replan_on_events"] is False and validate_schedule(inst, never) == []

@@ -34,9 +34,10 @@ intentions built from what they broadcast):
    decision after it, with a small GA and the episode seed, and follows that plan until the
    next event. With ``replan=events`` the planner asks for re-plan points (``replan_points``,
    ``base.rules_for``): at the event every UAV that is not executing drops its pre-lock and
-   decides at once; every UAV, also one that was executing then and decides later, plans
-   from the same residual mission and so makes the same plan. A task hidden at the start is
-   in no plan until a view shows it.
+   decides at once, from the same residual mission. With ``rules=plan`` a UAV that was
+   executing then and decides later plans from that same mission too (so every UAV holds
+   the same plan); under the online rules it plans from its own later view. A task hidden
+   at the start is in no plan until a view shows it.
 4. **Choice.** The lowest play-out cost: the model's makespan plus ``t_limit`` per task left
    undone; ties go to the lower sum of task completion times (a schedule that finishes its
    other tasks earlier), then to the earlier candidate (the prior's order, so the base's own
@@ -304,9 +305,10 @@ class LookaheadPlanner(OnlinePlanner):
             self.common_plan()
             follower = self.follower
         else:
-            # the residual mission at the world's latest re-plan point, the same for every UAV
-            # (one that was executing then plans what the others planned); else its own view's
-            start = view.replan_start
+            # rules=plan: the residual mission at the world's latest re-plan point, the same for
+            # every UAV (one that was executing then plans what the others planned); online:
+            # its own view's (measured better there: docs/LOOKAHEAD.md, "Re-planning")
+            start = view.replan_start if self.plan_rules else None
             if start is None or start.task_open.shape[0] != view.instance.p:  # (a task requested since)
                 start = residual_start(view)
             plan = cached_plan(self.replanner, view.instance, self.episode_seed, start=start,
