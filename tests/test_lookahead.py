@@ -260,6 +260,7 @@ def test_a_lockstep_swarm_with_the_policy_base_decides_as_run_episode(policy_fil
     ("lookahead:plan_top=-1", "plan_top"), ("lookahead:plan_top=x", "plan_top"),
     ("lookahead:replan_top=-2", "replan_top"), ("lookahead:replan_top=1.5", "replan_top"),
     ("lookahead:rules=offline", "rules"), ("lookahead:rules=plan,base=earliest", "rules"),
+    ("lookahead:rules=plan,replan=never", "rules"),
 ])
 def test_bad_options_fail_in_one_line_naming_the_option(spec, key):
     with pytest.raises(InputError) as e:

@@ -64,6 +64,9 @@ the measured best at the decision cost the project targets, docs/BENCHMARKS.md "
   residual plan is picked from by their online end time from the residual state, as
   ``plan_top`` does for the common plan (int >= 0, default 0: the GA's best as it is; 50
   measured no better under failures and appearing tasks, docs/LOOKAHEAD.md).
+- ``rules``: ``online`` (default: the online rules) or ``plan`` (``base=plan``,
+  ``replan=events``: the mission runs in plan mode, every UAV follows its plan and goes home
+  when it is over, and every UAV re-plans from the re-plan point's residual mission)
 - ``plan_cache``: ``base=plan``: a directory where plans are kept by (instance, GA
   settings, seed, residual state); the UAV processes of one host then make each once (the
   first plans, the others wait and read it) and get the plan each would have made. The
@@ -183,8 +186,9 @@ class LookaheadPlanner(OnlinePlanner):
             raise InputError("replan", replan, f"must be one of {', '.join(REPLANS)}")
         if rules not in RULES:
             raise InputError("rules", rules, f"must be one of {', '.join(RULES)}")
-        if rules == "plan" and base != "plan":
-            raise InputError("rules", rules, "needs base=plan (in plan mode a UAV goes home when its plan says so)")
+        if rules == "plan" and (base != "plan" or replan != "events"):
+            raise InputError("rules", rules, "needs base=plan and replan=events (in plan mode a UAV goes home when "
+                                             "its plan says so, and only re-plan points wake idle UAVs)")
         if isinstance(replan_gens, bool) or not isinstance(replan_gens, (int, np.integer)) or replan_gens < 1:
             raise InputError("replan_gens", replan_gens, "must be an integer >= 1 (GA generations of a re-plan)")
         if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float))
