@@ -473,5 +473,9 @@ def test_a_lockstep_swarm_with_failures_and_new_tasks_replans_as_run_episode(spe
     res = run_mission(inst, planner=spec, seed=seed, perturbation=pert, address_all_every=1e9)
     assert without_planner(res.schedule) == without_planner(ref)
     assert res.world.stats.cct_mismatch == 0 and res.world.stats.rejected_decisions == 0
+    if "rules=plan" in spec:  # plan mode needs re-plan points (only they wake idle UAVs there)
+        with pytest.raises(InputError):
+            planner_from_spec(spec + ",replan=never")
+        return
     never = run_episode(inst, planner_from_spec(spec + ",replan=never"), seed=seed, perturbation=pert)
     assert never.sim["replan_on_events"] is False and validate_schedule(inst, never) == []
